@@ -1,0 +1,14 @@
+//! cleave cuts a triangle mesh that would need support material into pieces that each
+//! print without it in their own best orientation.
+//!
+//! Data flows one way:
+//!
+//! ```text
+//! STL ─▶ mesh (load, weld, validate) ─▶ simplify ─▶ search ─▶ cut full mesh
+//!     ─▶ orient + place each piece ─▶ outputs
+//! ```
+//!
+//! [`mesh`] owns geometry and topology; [`printability`] owns overhang and print poses.
+
+pub mod mesh;
+pub mod printability;
