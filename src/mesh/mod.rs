@@ -4,8 +4,11 @@
 //! Knows nothing of printing or of the search.
 
 mod check;
+mod components;
+mod split;
 mod trimesh;
-// stl.rs and simplify.rs: being written (declare `mod stl;` / `mod simplify;` here with their `pub use`).
 
+pub use components::connected_components;
+pub use split::{CapError, Pieces, Plane, Split, SplitError, snap_tolerance, split, split_pieces};
 pub use check::{Topology, TopologyError, check_closed, topology};
 pub use trimesh::{Aabb, FaceOrigin, InvalidMesh, Mesh};

@@ -1,0 +1,93 @@
+//! Connected components: each one is a separate piece to print.
+
+use super::Mesh;
+
+/// Splits a mesh into its connected components (faces joined through shared vertices).
+///
+/// Components come out in the order of their first face, so the result is
+/// deterministic. A mesh with one component is returned as a single clone.
+pub fn connected_components(mesh: &Mesh) -> Vec<Mesh> {
+    let nv = mesh.vertices().len();
+    let mut parent: Vec<u32> = (0..nv as u32).collect();
+    for f in mesh.faces() {
+        union(&mut parent, f[0], f[1]);
+        union(&mut parent, f[0], f[2]);
+    }
+    // Number the components by first appearance.
+    let mut label = vec![u32::MAX; nv];
+    let mut count = 0u32;
+    let mut face_label = Vec::with_capacity(mesh.face_count());
+    for f in mesh.faces() {
+        let root = find(&mut parent, f[0]) as usize;
+        if label[root] == u32::MAX {
+            label[root] = count;
+            count += 1;
+        }
+        face_label.push(label[root]);
+    }
+    if count <= 1 {
+        return if mesh.is_empty() { Vec::new() } else { vec![mesh.clone()] };
+    }
+    let mut parts: Vec<(Vec<_>, Vec<_>, Vec<_>)> =
+        (0..count).map(|_| (Vec::new(), Vec::new(), Vec::new())).collect();
+    let mut local = vec![u32::MAX; nv];
+    for (fi, (f, &l)) in mesh.faces().iter().zip(&face_label).enumerate() {
+        let (verts, faces, origins) = &mut parts[l as usize];
+        faces.push(f.map(|v| {
+            let slot = &mut local[v as usize];
+            if *slot == u32::MAX {
+                *slot = verts.len() as u32;
+                verts.push(mesh.vertices()[v as usize]);
+            }
+            *slot
+        }));
+        origins.push(mesh.origins()[fi]);
+    }
+    parts
+        .into_iter()
+        .map(|(v, f, o)| Mesh::from_parts_unchecked(v, f, o))
+        .collect()
+}
+
+fn find(parent: &mut [u32], mut x: u32) -> u32 {
+    while parent[x as usize] != x {
+        let p = parent[x as usize];
+        parent[x as usize] = parent[p as usize];
+        x = p;
+    }
+    x
+}
+
+fn union(parent: &mut [u32], a: u32, b: u32) {
+    let (ra, rb) = (find(parent, a), find(parent, b));
+    if ra != rb {
+        // Smaller root wins so labels do not depend on visiting order.
+        let (lo, hi) = (ra.min(rb), ra.max(rb));
+        parent[hi as usize] = lo;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::mesh::trimesh::tests::cuboid;
+    use glam::DVec3;
+
+    #[test]
+    fn two_disjoint_boxes_are_two_components() {
+        let a = cuboid(DVec3::ZERO, DVec3::ONE);
+        let b = cuboid(DVec3::splat(3.0), DVec3::splat(5.0));
+        let (mut v, mut f, _) = a.into_parts();
+        let off = v.len() as u32;
+        let (bv, bf, _) = b.into_parts();
+        v.extend(bv);
+        f.extend(bf.iter().map(|t| t.map(|i| i + off)));
+        let parts = connected_components(&Mesh::new(v, f).unwrap());
+        assert_eq!(parts.len(), 2);
+        assert!((parts[0].signed_volume() - 1.0).abs() < 1e-12);
+        assert!((parts[1].signed_volume() - 8.0).abs() < 1e-12);
+        for p in &parts {
+            assert!(crate::mesh::check_closed(p).is_ok());
+        }
+    }
+}

@@ -1,0 +1,345 @@
+//! Plane split with capping: cut a closed mesh by a plane into two closed meshes.
+//!
+//! The steps, in order:
+//! 1. classify every vertex against the plane (`Neg`, `On`, `Pos`), snapping vertices
+//!    within `snap` of the plane onto it;
+//! 2. give every face to one side, splitting the faces that cross the plane; the new
+//!    vertex of a split edge is made once and shared by both faces that own the edge,
+//!    so both halves stay watertight;
+//! 3. close the section: the in-plane edges left open on the negative side chain into
+//!    loops, loops nest into regions (outer boundary plus holes), and each region is
+//!    triangulated once; the negative half gets the cap facing `+normal`, the positive
+//!    half the same triangles reversed.
+
+mod cap;
+
+use std::collections::HashMap;
+
+use glam::DVec3;
+
+use super::{FaceOrigin, Mesh, connected_components};
+
+pub use cap::CapError;
+
+/// An oriented plane: the points `p` with `normal · (p − point) = 0`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Plane {
+    /// A point on the plane.
+    pub point: DVec3,
+    /// Unit normal; the positive side is the one it points to.
+    pub normal: DVec3,
+}
+
+impl Plane {
+    /// A plane through `point` with the direction of `normal`, or `None` if the normal is
+    /// zero or not finite.
+    pub fn new(point: DVec3, normal: DVec3) -> Option<Plane> {
+        let normal = normal.try_normalize()?;
+        point.is_finite().then_some(Plane { point, normal })
+    }
+
+    /// Signed distance of `p` from the plane (positive on the normal's side).
+    #[inline]
+    pub fn signed_distance(&self, p: DVec3) -> f64 {
+        self.normal.dot(p - self.point)
+    }
+}
+
+/// How a split came out.
+#[derive(Clone, Debug)]
+pub enum Split {
+    /// The plane crosses the solid: the closed parts on each side.
+    Both {
+        /// Everything on the side opposite to the normal.
+        negative: Mesh,
+        /// Everything on the side the normal points to.
+        positive: Mesh,
+    },
+    /// The mesh lies entirely on the negative side (touching the plane at most).
+    Negative,
+    /// The mesh lies entirely on the positive side (touching the plane at most).
+    Positive,
+}
+
+/// Why a split could not produce closed halves.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum SplitError {
+    /// The section could not be closed (happens only for open or self-intersecting input).
+    #[error("cannot close the cut section: {0}")]
+    Cap(#[from] CapError),
+}
+
+/// The snap distance to use for a mesh: vertices this close to a cutting plane are
+/// moved onto it.
+///
+/// Too small and a vertex a rounding error away from the plane produces sliver faces and
+/// near-duplicate cap points; too large and features thinner than the tolerance are
+/// flattened. A millionth of the model's size is far below any printer's resolution
+/// (0.1 µm on a 100 mm part) and far above f32 rounding of STL coordinates relative to
+/// the plane arithmetic.
+pub fn snap_tolerance(mesh: &Mesh) -> f64 {
+    mesh.aabb().map_or(0.0, |b| b.diagonal() * 1e-6)
+}
+
+const NEG: i8 = -1;
+const ON: i8 = 0;
+const POS: i8 = 1;
+
+/// Splits a closed, consistently oriented mesh by `plane`.
+///
+/// The cap faces of this cut are tagged `FaceOrigin::Cap(cut)`; faces keep the origin
+/// they had, so caps of earlier cuts stay recognisable. `snap` is the distance under
+/// which a vertex counts as lying on the plane (see [`snap_tolerance`]).
+pub fn split(mesh: &Mesh, plane: &Plane, cut: u32, snap: f64) -> Result<Split, SplitError> {
+    // 1. Classify and snap.
+    let n = plane.normal;
+    let verts = mesh.vertices();
+    let mut dist: Vec<f64> = verts.iter().map(|&v| plane.signed_distance(v)).collect();
+    let mut side: Vec<i8> = Vec::with_capacity(verts.len());
+    let (mut any_neg, mut any_pos) = (false, false);
+    for d in &mut dist {
+        let s = if d.abs() <= snap {
+            *d = 0.0;
+            ON
+        } else if *d < 0.0 {
+            any_neg = true;
+            NEG
+        } else {
+            any_pos = true;
+            POS
+        };
+        side.push(s);
+    }
+    if !any_neg {
+        return Ok(Split::Positive);
+    }
+    if !any_pos {
+        return Ok(Split::Negative);
+    }
+
+    // 2. Distribute faces. Vertices get global ids: originals keep theirs, split
+    // vertices are numbered after them.
+    let mut b = Builder {
+        verts,
+        dist: &dist,
+        side: &side,
+        n,
+        extra: Vec::new(),
+        edge_vertex: HashMap::new(),
+        faces: [Vec::new(), Vec::new()],
+        neg_plane_edges: Vec::new(),
+    };
+    for (&face, &origin) in mesh.faces().iter().zip(mesh.origins()) {
+        b.distribute(face, origin);
+    }
+
+    // 3. Close the section.
+    let open = open_plane_edges(&b.neg_plane_edges);
+    let position = |id: u32| b.position(id);
+    let cap = cap::triangulate(&open, n, &position)?;
+
+    let Builder {
+        extra,
+        faces: [mut neg_faces, mut pos_faces],
+        ..
+    } = b;
+    let origin = FaceOrigin::Cap(cut);
+    for t in &cap {
+        neg_faces.push((*t, origin));
+        pos_faces.push(([t[0], t[2], t[1]], origin));
+    }
+
+    let mut pool: Vec<DVec3> = Vec::with_capacity(verts.len() + extra.len());
+    pool.extend(verts.iter().zip(&dist).map(|(&v, &d)| {
+        // Snapped vertices are moved exactly onto the plane, so the cap is flat.
+        if d == 0.0 { v - n * plane.signed_distance(v) } else { v }
+    }));
+    pool.extend_from_slice(&extra);
+    Ok(Split::Both {
+        negative: compact(&pool, &neg_faces),
+        positive: compact(&pool, &pos_faces),
+    })
+}
+
+/// The pieces on each side of a cut: the connected components of each half.
+#[derive(Clone, Debug, Default)]
+pub struct Pieces {
+    /// Components on the side opposite to the normal.
+    pub negative: Vec<Mesh>,
+    /// Components on the side the normal points to.
+    pub positive: Vec<Mesh>,
+}
+
+/// Splits `mesh` by `plane` and separates each side into connected components.
+///
+/// When the plane misses the solid, the whole mesh (as its components) is on one side.
+pub fn split_pieces(mesh: &Mesh, plane: &Plane, cut: u32, snap: f64) -> Result<Pieces, SplitError> {
+    Ok(match split(mesh, plane, cut, snap)? {
+        Split::Both { negative, positive } => Pieces {
+            negative: connected_components(&negative),
+            positive: connected_components(&positive),
+        },
+        Split::Negative => Pieces {
+            negative: connected_components(mesh),
+            positive: Vec::new(),
+        },
+        Split::Positive => Pieces {
+            negative: Vec::new(),
+            positive: connected_components(mesh),
+        },
+    })
+}
+
+/// Per-split working state for step 2.
+struct Builder<'a> {
+    verts: &'a [DVec3],
+    dist: &'a [f64],
+    side: &'a [i8],
+    n: DVec3,
+    /// Positions of split vertices; global id = `verts.len() + index`.
+    extra: Vec<DVec3>,
+    /// Split vertex of each crossing edge, keyed by its sorted endpoints.
+    edge_vertex: HashMap<(u32, u32), u32>,
+    /// Faces of the negative (0) and positive (1) side, in global ids.
+    faces: [Vec<([u32; 3], FaceOrigin)>; 2],
+    /// Directed edges of negative-side faces with both ends on the plane.
+    neg_plane_edges: Vec<(u32, u32)>,
+}
+
+impl Builder<'_> {
+    fn on_plane(&self, id: u32) -> bool {
+        id as usize >= self.verts.len() || self.side[id as usize] == ON
+    }
+
+    fn position(&self, id: u32) -> DVec3 {
+        let i = id as usize;
+        match self.verts.get(i) {
+            Some(&v) => v - self.n * self.dist[i],
+            None => self.extra[i - self.verts.len()],
+        }
+    }
+
+    fn side_of(&self, id: u32) -> i8 {
+        self.side[id as usize]
+    }
+
+    /// The shared vertex where edge `a`–`b` (on opposite sides) meets the plane.
+    fn edge_vertex(&mut self, a: u32, b: u32) -> u32 {
+        let key = (a.min(b), a.max(b));
+        if let Some(&v) = self.edge_vertex.get(&key) {
+            return v;
+        }
+        // Interpolate from the sorted endpoints so the position does not depend on which
+        // face asked first.
+        let (lo, hi) = (key.0 as usize, key.1 as usize);
+        let t = self.dist[lo] / (self.dist[lo] - self.dist[hi]);
+        let p = self.verts[lo].lerp(self.verts[hi], t);
+        let id = (self.verts.len() + self.extra.len()) as u32;
+        self.extra.push(p);
+        self.edge_vertex.insert(key, id);
+        id
+    }
+
+    fn emit(&mut self, s: i8, tri: [u32; 3], origin: FaceOrigin) {
+        if s == NEG {
+            for k in 0..3 {
+                let (a, b) = (tri[k], tri[(k + 1) % 3]);
+                if self.on_plane(a) && self.on_plane(b) {
+                    self.neg_plane_edges.push((a, b));
+                }
+            }
+        }
+        self.faces[(s == POS) as usize].push((tri, origin));
+    }
+
+    fn distribute(&mut self, face: [u32; 3], origin: FaceOrigin) {
+        let s = face.map(|v| self.side_of(v));
+        let has_neg = s.contains(&NEG);
+        let has_pos = s.contains(&POS);
+        match (has_neg, has_pos) {
+            (false, false) => {
+                // Lies in the plane: it bounds the side its outward normal points away
+                // from, so a face looking along +normal closes the negative half.
+                let cross = {
+                    let [a, b, c] = face.map(|v| self.position(v));
+                    (b - a).cross(c - a)
+                };
+                let s = if cross.dot(self.n) > 0.0 { NEG } else { POS };
+                self.emit(s, face, origin);
+            }
+            (true, false) => self.emit(NEG, face, origin),
+            (false, true) => self.emit(POS, face, origin),
+            (true, true) => {
+                if let Some(k) = s.iter().position(|&x| x == ON) {
+                    // One corner on the plane, the other two on opposite sides.
+                    let [z, p, q] = rotate(face, k);
+                    let x = self.edge_vertex(p, q);
+                    self.emit(self.side_of(p), [z, p, x], origin);
+                    self.emit(self.side_of(q), [z, x, q], origin);
+                } else {
+                    // One corner alone on its side: a triangle there, a quad on the other.
+                    let k = (0..3).find(|&k| s[k] != s[(k + 1) % 3] && s[k] != s[(k + 2) % 3]);
+                    let [a, b, c] = rotate(face, k.unwrap_or(0));
+                    let x = self.edge_vertex(a, b);
+                    let y = self.edge_vertex(a, c);
+                    self.emit(self.side_of(a), [a, x, y], origin);
+                    let sb = self.side_of(b);
+                    // Either diagonal of the convex quad x-b-c-y is valid; the shorter one
+                    // gives better-shaped triangles.
+                    let xc = self.position(x).distance_squared(self.position(c));
+                    let by = self.position(b).distance_squared(self.position(y));
+                    if xc <= by {
+                        self.emit(sb, [x, b, c], origin);
+                        self.emit(sb, [x, c, y], origin);
+                    } else {
+                        self.emit(sb, [x, b, y], origin);
+                        self.emit(sb, [b, c, y], origin);
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// `face` rotated so that corner `k` comes first (winding unchanged).
+fn rotate(face: [u32; 3], k: usize) -> [u32; 3] {
+    [face[k], face[(k + 1) % 3], face[(k + 2) % 3]]
+}
+
+/// The in-plane edges of the negative side that no other negative face closes,
+/// reversed so that they run counter-clockwise around the section seen from `+normal`.
+///
+/// On a closed input these are exactly the edges where the negative side meets the
+/// positive side in the plane, so the same cap closes both halves.
+fn open_plane_edges(edges: &[(u32, u32)]) -> Vec<(u32, u32)> {
+    let mut sorted = edges.to_vec();
+    sorted.sort_unstable();
+    edges
+        .iter()
+        .filter(|&&(a, b)| sorted.binary_search(&(b, a)).is_err())
+        .map(|&(a, b)| (b, a))
+        .collect()
+}
+
+/// Builds a mesh from faces in global ids, keeping only the vertices they use.
+fn compact(pool: &[DVec3], faces: &[([u32; 3], FaceOrigin)]) -> Mesh {
+    let mut map = vec![u32::MAX; pool.len()];
+    let mut vertices = Vec::new();
+    let mut out = Vec::with_capacity(faces.len());
+    let mut origins = Vec::with_capacity(faces.len());
+    for (tri, origin) in faces {
+        out.push(tri.map(|v| {
+            let slot = &mut map[v as usize];
+            if *slot == u32::MAX {
+                *slot = vertices.len() as u32;
+                vertices.push(pool[v as usize]);
+            }
+            *slot
+        }));
+        origins.push(*origin);
+    }
+    Mesh::from_parts_unchecked(vertices, out, origins)
+}
+
+#[cfg(test)]
+mod tests;
