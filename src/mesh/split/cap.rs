@@ -12,9 +12,6 @@ pub enum CapError {
         /// Where the chain stopped.
         vertex: u32,
     },
-    /// A hole of the section lies in no outer boundary.
-    #[error("a hole in the section lies outside every outer boundary")]
-    UnnestedHole,
     /// The triangulation of one region missed or repeated boundary edges.
     #[error("triangulating a section region of {vertices} vertices left it open")]
     Triangulation {
@@ -54,7 +51,7 @@ pub(super) fn triangulate(
     };
     let loops = chain_loops(open, &to_2d)?;
     let mut triangles = Vec::with_capacity(open.len() * 2);
-    for (outer, holes) in nest(&loops)? {
+    for (outer, holes) in nest(&loops) {
         triangulate_region(&loops[outer], holes.iter().map(|&h| &loops[h]), &mut triangles)?;
     }
     Ok(triangles)
@@ -148,7 +145,8 @@ fn make_loop(ids: Vec<u32>, pts: Vec<DVec2>) -> Loop {
 ///
 /// A hole belongs to the smallest outer boundary that contains it; an island inside a
 /// hole is an outer boundary of its own, so islands in holes come out right.
-fn nest(loops: &[Loop]) -> Result<Vec<(usize, Vec<usize>)>, CapError> {
+fn nest(loops: &[Loop]) -> Vec<(usize, Vec<usize>)> {
+    let mut standalone = Vec::new();
     let mut regions: Vec<(usize, Vec<usize>)> = (0..loops.len())
         .filter(|&i| loops[i].area2 > 0.0)
         .map(|i| (i, Vec::new()))
@@ -168,13 +166,15 @@ fn nest(loops: &[Loop]) -> Result<Vec<(usize, Vec<usize>)>, CapError> {
         }
         match best {
             Some((r, _)) => regions[r].1.push(h),
-            // A hole of zero area (a flat sliver of the section) encloses nothing and
-            // needs no cap.
-            None if hole.area2 == 0.0 => {}
-            None => return Err(CapError::UnnestedHole),
+            // A clockwise loop in no outer boundary bounds no material: the section
+            // of a self-intersecting or inverted part of the surface. Capping it by
+            // itself, wound as it runs, still closes the piece and keeps the volumes
+            // of both sides adding up.
+            None => standalone.push(h),
         }
     }
-    Ok(regions)
+    regions.extend(standalone.into_iter().map(|h| (h, Vec::new())));
+    regions
 }
 
 /// Whether `inner` lies inside `outer`. Loops of a valid section never cross, so one
@@ -215,52 +215,177 @@ fn point_in_polygon(p: DVec2, poly: &[DVec2]) -> bool {
 /// triangles, in global ids and facing `+n`, to `out`.
 fn triangulate_region<'a>(
     outer: &'a Loop,
-    holes: impl Iterator<Item = &'a Loop>,
+    holes: impl Iterator<Item = &'a Loop> + Clone,
     out: &mut Vec<[u32; 3]>,
 ) -> Result<(), CapError> {
+    let holes_again = holes.clone();
     // Local positions: the outer loop, then each hole. `next[i]` is the loop successor.
     let origin = outer.pts[0];
-    let mut data: Vec<[f64; 2]> = Vec::new();
+    let tolerance = (outer.max - outer.min).length() * 1e-9;
+    let mut pts: Vec<DVec2> = Vec::new();
     let mut ids: Vec<u32> = Vec::new();
     let mut next: Vec<u32> = Vec::new();
+    // What earcut sees: the points that are not (nearly) collinear, by local index.
+    let mut kept: Vec<u32> = Vec::new();
     let mut hole_starts: Vec<u32> = Vec::new();
+    let mut tris: Vec<[u32; 3]> = Vec::new();
     for (k, lp) in std::iter::once(outer).chain(holes).enumerate() {
-        let start = data.len() as u32;
-        if k > 0 {
-            hole_starts.push(start);
-        }
+        let start = pts.len() as u32;
         let len = lp.pts.len() as u32;
         for (i, (&p, &id)) in lp.pts.iter().zip(&lp.ids).enumerate() {
-            let q = p - origin;
-            data.push([q.x, q.y]);
+            pts.push(p - origin);
             ids.push(id);
             next.push(start + (i as u32 + 1) % len);
         }
-    }
-    let mut tris: Vec<u32> = Vec::new();
-    earcut::Earcut::new().earcut(data.iter().copied(), &hole_starts, &mut tris);
-    let mut tris: Vec<[u32; 3]> = tris.chunks_exact(3).map(|t| [t[0], t[1], t[2]]).collect();
-
-    // earcut's winding is not part of its contract: make it counter-clockwise.
-    let area2: f64 = tris
-        .iter()
-        .map(|t| {
-            let [a, b, c] = t.map(|i| DVec2::from(data[i as usize]));
-            (b - a).perp_dot(c - a)
-        })
-        .sum();
-    if area2 < 0.0 {
-        for t in &mut tris {
-            t.swap(1, 2);
+        let corners = corners(&pts[start as usize..], tolerance);
+        if corners.len() < 3 {
+            // A loop of no area: close it with a fan of flat triangles, which keeps
+            // the piece watertight and covers nothing.
+            tris.extend((1..len - 1).map(|i| [start, start + i, start + i + 1]));
+            continue;
         }
+        if k > 0 {
+            hole_starts.push(kept.len() as u32);
+        }
+        kept.extend(corners.iter().map(|&c| start + c));
     }
+    // (A flat outer loop with real holes cannot happen; verification would catch it.)
+    if kept.len() >= 3 && hole_starts.first() != Some(&0) {
+        let mut flat: Vec<u32> = Vec::new();
+        earcut::Earcut::new().earcut(
+            kept.iter().map(|&i| pts[i as usize].to_array()),
+            &hole_starts,
+            &mut flat,
+        );
+        let mut region: Vec<[u32; 3]> = flat
+            .chunks_exact(3)
+            .map(|t| [kept[t[0] as usize], kept[t[1] as usize], kept[t[2] as usize]])
+            .collect();
+        // earcut's winding is not part of its contract: make it run like the outer
+        // loop (counter-clockwise, except for a stand-alone clockwise loop).
+        let area2: f64 = region
+            .iter()
+            .map(|t| {
+                let [a, b, c] = t.map(|i| pts[i as usize]);
+                (b - a).perp_dot(c - a)
+            })
+            .sum();
+        if area2 * outer.area2 < 0.0 {
+            for t in &mut region {
+                t.swap(1, 2);
+            }
+        }
+        tris.extend(region);
+    }
+    let vertices = pts.len();
     let tris = restore_dropped_points(tris, &next)
-        .ok_or(CapError::Triangulation { vertices: data.len() })?;
-    if !covers_boundary_once(&tris, &next) {
-        return Err(CapError::Triangulation { vertices: data.len() });
-    }
+        .filter(|t| covers_boundary_once(t, &next))
+        .or_else(|| {
+            // earcut needs a simple polygon; a surface that folds through itself can
+            // give a section that crosses itself. Ear clipping every loop on its own
+            // always uses each loop edge once, so the piece still closes; over a hole
+            // the outer loop's triangles and the hole's, wound against them, overlap.
+            let mut tris = Vec::new();
+            let mut start = 0;
+            for lp in std::iter::once(outer).chain(holes_again) {
+                let ring: Vec<u32> = (start..start + lp.pts.len() as u32).collect();
+                clip_ears(&pts, ring, lp.area2.signum(), &mut tris);
+                start += lp.pts.len() as u32;
+            }
+            covers_boundary_once(&tris, &next).then_some(tris)
+        })
+        .ok_or(CapError::Triangulation { vertices })?;
     out.extend(tris.iter().map(|t| t.map(|i| ids[i as usize])));
     Ok(())
+}
+
+/// Ear clipping that never fails: takes a valid ear (a convex corner with no other
+/// point inside) when there is one, else the most convex corner, so it always gives
+/// `n − 2` triangles that use every ring edge once. Triangles are wound like `sign`.
+fn clip_ears(pts: &[DVec2], mut ring: Vec<u32>, sign: f64, out: &mut Vec<[u32; 3]>) {
+    let sign = if sign < 0.0 { -1.0 } else { 1.0 };
+    let corner = |ring: &[u32], i: usize| {
+        let n = ring.len();
+        let (a, b, c) = (ring[(i + n - 1) % n], ring[i], ring[(i + 1) % n]);
+        let [pa, pb, pc] = [a, b, c].map(|k| pts[k as usize]);
+        (a, b, c, sign * (pb - pa).perp_dot(pc - pb))
+    };
+    let mut at = 0;
+    while ring.len() > 3 {
+        let n = ring.len();
+        let mut chosen = None;
+        let mut most_convex = (0, f64::NEG_INFINITY);
+        for step in 0..n {
+            let i = (at + step) % n;
+            let (a, b, c, turn) = corner(&ring, i);
+            if turn > most_convex.1 {
+                most_convex = (i, turn);
+            }
+            if turn <= 0.0 {
+                continue;
+            }
+            let [pa, pb, pc] = [a, b, c].map(|k| pts[k as usize]);
+            let blocked = ring.iter().any(|&k| {
+                k != a && k != b && k != c && {
+                    let p = pts[k as usize];
+                    let s1 = sign * (pb - pa).perp_dot(p - pa);
+                    let s2 = sign * (pc - pb).perp_dot(p - pb);
+                    let s3 = sign * (pa - pc).perp_dot(p - pc);
+                    s1 > 0.0 && s2 > 0.0 && s3 > 0.0
+                }
+            });
+            if !blocked {
+                chosen = Some(i);
+                break;
+            }
+        }
+        let i = chosen.unwrap_or(most_convex.0);
+        let (a, b, c, _) = corner(&ring, i);
+        out.push([a, b, c]);
+        ring.remove(i);
+        at = i % ring.len();
+    }
+    if let [a, b, c] = ring[..] {
+        out.push([a, b, c]);
+    }
+}
+
+/// Indices of the points of a closed polygon that are real corners: neither within
+/// `tolerance` of the line through their neighbours nor duplicates.
+///
+/// earcut decides collinearity by an exact zero test, so a straight run of section
+/// points that zig-zags by rounding error (a plane crossing a flat face) can give it
+/// slivers of both windings; taking those points out beforehand and fanning them back
+/// in afterwards (see [`restore_dropped_points`]) gives it clean input.
+fn corners(pts: &[DVec2], tolerance: f64) -> Vec<u32> {
+    let n = pts.len();
+    let mut kept: Vec<u32> = Vec::with_capacity(n);
+    // Start from the point farthest from the first one: it is certainly a corner.
+    let first = (0..n)
+        .max_by(|&a, &b| {
+            let da = pts[a].distance_squared(pts[0]);
+            let db = pts[b].distance_squared(pts[0]);
+            da.total_cmp(&db)
+        })
+        .unwrap_or(0);
+    kept.push(first as u32);
+    for step in 1..n {
+        let i = (first + step) % n;
+        let prev = pts[*kept.last().unwrap_or(&0) as usize];
+        let next = pts[(i + 1) % n];
+        let p = pts[i];
+        let base = next - prev;
+        let len = base.length();
+        let off_line = if len > tolerance {
+            base.perp_dot(p - prev).abs() / len
+        } else {
+            p.distance(prev)
+        };
+        if off_line > tolerance && p.distance(prev) > tolerance {
+            kept.push(i as u32);
+        }
+    }
+    kept
 }
 
 /// Puts back the loop points earcut skipped.
