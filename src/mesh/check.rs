@@ -77,6 +77,43 @@ pub fn check_closed(mesh: &Mesh) -> Result<(), TopologyError> {
     }
 }
 
+/// Why a mesh cannot be cut or printed as a solid.
+#[derive(Clone, Copy, Debug, PartialEq, thiserror::Error)]
+pub enum NotSolid {
+    /// The surface has holes or edges shared by more than two faces.
+    #[error(
+        "the mesh is not watertight ({} open and {} non-manifold edges); repair it first",
+        .0.boundary_edges, .0.nonmanifold_edges
+    )]
+    Open(Topology),
+    /// Neighbouring faces disagree on which side is outside.
+    #[error("the mesh's faces are not consistently wound ({} edges disagree); repair it first", .0.misoriented_edges)]
+    Misoriented(Topology),
+    /// The surface encloses no volume.
+    #[error("the mesh encloses no volume")]
+    NoVolume,
+}
+
+/// Checks that `mesh` is a closed, consistently oriented solid and turns it outward if
+/// the file had it inside out (negative volume), which some exporters do.
+pub fn into_solid(mut mesh: Mesh) -> Result<Mesh, NotSolid> {
+    let t = topology(&mesh);
+    if !t.is_closed() {
+        return Err(NotSolid::Open(t));
+    }
+    if !t.is_oriented() {
+        return Err(NotSolid::Misoriented(t));
+    }
+    let volume = mesh.signed_volume();
+    if volume == 0.0 || !volume.is_finite() {
+        return Err(NotSolid::NoVolume);
+    }
+    if volume < 0.0 {
+        mesh.flip_winding();
+    }
+    Ok(mesh)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -95,6 +132,14 @@ mod tests {
         let t = topology(&Mesh::new(v, f).unwrap());
         assert_eq!(t.boundary_edges, 3);
         assert!(!t.is_closed());
+    }
+
+    #[test]
+    fn inside_out_solid_is_turned_right() {
+        let mut m = cuboid(DVec3::ZERO, DVec3::ONE);
+        m.flip_winding();
+        let m = into_solid(m).unwrap();
+        assert!(m.signed_volume() > 0.0);
     }
 
     #[test]

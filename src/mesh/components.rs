@@ -5,8 +5,32 @@ use super::Mesh;
 /// Splits a mesh into its connected components (faces joined through shared vertices).
 ///
 /// Components come out in the order of their first face, so the result is
-/// deterministic. A mesh with one component is returned as a single clone.
+/// deterministic.
 pub fn connected_components(mesh: &Mesh) -> Vec<Mesh> {
+    match component_labels(mesh) {
+        None => single(mesh.clone()),
+        Some((labels, count)) => gather(mesh, &labels, count),
+    }
+}
+
+/// [`connected_components`] for an owned mesh: one component costs no copy.
+pub fn into_components(mesh: Mesh) -> Vec<Mesh> {
+    match component_labels(&mesh) {
+        None => single(mesh),
+        Some((labels, count)) => gather(&mesh, &labels, count),
+    }
+}
+
+fn single(mesh: Mesh) -> Vec<Mesh> {
+    if mesh.is_empty() {
+        Vec::new()
+    } else {
+        vec![mesh]
+    }
+}
+
+/// The component of each face and the number of components, or `None` for at most one.
+fn component_labels(mesh: &Mesh) -> Option<(Vec<u32>, u32)> {
     let nv = mesh.vertices().len();
     let mut parent: Vec<u32> = (0..nv as u32).collect();
     for f in mesh.faces() {
@@ -25,13 +49,16 @@ pub fn connected_components(mesh: &Mesh) -> Vec<Mesh> {
         }
         face_label.push(label[root]);
     }
-    if count <= 1 {
-        return if mesh.is_empty() { Vec::new() } else { vec![mesh.clone()] };
-    }
-    let mut parts: Vec<(Vec<_>, Vec<_>, Vec<_>)> =
-        (0..count).map(|_| (Vec::new(), Vec::new(), Vec::new())).collect();
+    (count > 1).then_some((face_label, count))
+}
+
+fn gather(mesh: &Mesh, face_label: &[u32], count: u32) -> Vec<Mesh> {
+    let nv = mesh.vertices().len();
+    let mut parts: Vec<(Vec<_>, Vec<_>, Vec<_>)> = (0..count)
+        .map(|_| (Vec::new(), Vec::new(), Vec::new()))
+        .collect();
     let mut local = vec![u32::MAX; nv];
-    for (fi, (f, &l)) in mesh.faces().iter().zip(&face_label).enumerate() {
+    for (fi, (f, &l)) in mesh.faces().iter().zip(face_label).enumerate() {
         let (verts, faces, origins) = &mut parts[l as usize];
         faces.push(f.map(|v| {
             let slot = &mut local[v as usize];

@@ -5,10 +5,16 @@
 
 mod check;
 mod components;
+mod simplify;
 mod split;
+mod stl;
 mod trimesh;
 
-pub use components::connected_components;
+pub use check::{NotSolid, Topology, TopologyError, check_closed, into_solid, topology};
+pub use components::{connected_components, into_components};
+pub use simplify::{Simplified, simplify};
 pub use split::{CapError, Pieces, Plane, Split, SplitError, snap_tolerance, split, split_pieces};
-pub use check::{Topology, TopologyError, check_closed, topology};
+pub use stl::{
+    StlError, StlErrorKind, StlFile, StlFormat, parse_stl, read_stl, write_stl, write_stl_to,
+};
 pub use trimesh::{Aabb, FaceOrigin, InvalidMesh, Mesh};

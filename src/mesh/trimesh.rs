@@ -71,7 +71,10 @@ impl Mesh {
             return Err(InvalidMesh::NonFiniteVertex { vertex: i });
         }
         let n = vertices.len();
-        if let Some(f) = faces.iter().position(|f| f.iter().any(|&i| i as usize >= n)) {
+        if let Some(f) = faces
+            .iter()
+            .position(|f| f.iter().any(|&i| i as usize >= n))
+        {
             return Err(InvalidMesh::IndexOutOfRange { face: f });
         }
         if origins.len() != faces.len() {

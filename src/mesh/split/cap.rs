@@ -52,7 +52,11 @@ pub(super) fn triangulate(
     let loops = chain_loops(open, &to_2d)?;
     let mut triangles = Vec::with_capacity(open.len() * 2);
     for (outer, holes) in nest(&loops) {
-        triangulate_region(&loops[outer], holes.iter().map(|&h| &loops[h]), &mut triangles)?;
+        triangulate_region(
+            &loops[outer],
+            holes.iter().map(|&h| &loops[h]),
+            &mut triangles,
+        )?;
     }
     Ok(triangles)
 }
@@ -158,9 +162,7 @@ fn nest(loops: &[Loop]) -> Vec<(usize, Vec<usize>)> {
         let mut best: Option<(usize, f64)> = None;
         for (r, (o, _)) in regions.iter().enumerate() {
             let outer = &loops[*o];
-            if outer.area2 <= best.map_or(f64::INFINITY, |b| b.1)
-                && contains_loop(outer, hole)
-            {
+            if outer.area2 <= best.map_or(f64::INFINITY, |b| b.1) && contains_loop(outer, hole) {
                 best = Some((r, outer.area2));
             }
         }
@@ -259,7 +261,13 @@ fn triangulate_region<'a>(
         );
         let mut region: Vec<[u32; 3]> = flat
             .chunks_exact(3)
-            .map(|t| [kept[t[0] as usize], kept[t[1] as usize], kept[t[2] as usize]])
+            .map(|t| {
+                [
+                    kept[t[0] as usize],
+                    kept[t[1] as usize],
+                    kept[t[2] as usize],
+                ]
+            })
             .collect();
         // earcut's winding is not part of its contract: make it run like the outer
         // loop (counter-clockwise, except for a stand-alone clockwise loop).

@@ -17,6 +17,7 @@ use std::collections::HashMap;
 
 use glam::DVec3;
 
+use super::components::into_components;
 use super::{FaceOrigin, Mesh, connected_components};
 
 pub use cap::CapError;
@@ -152,7 +153,11 @@ pub fn split(mesh: &Mesh, plane: &Plane, cut: u32, snap: f64) -> Result<Split, S
     let mut pool: Vec<DVec3> = Vec::with_capacity(verts.len() + extra.len());
     pool.extend(verts.iter().zip(&dist).map(|(&v, &d)| {
         // Snapped vertices are moved exactly onto the plane, so the cap is flat.
-        if d == 0.0 { v - n * plane.signed_distance(v) } else { v }
+        if d == 0.0 {
+            v - n * plane.signed_distance(v)
+        } else {
+            v
+        }
     }));
     pool.extend_from_slice(&extra);
     Ok(Split::Both {
@@ -176,8 +181,8 @@ pub struct Pieces {
 pub fn split_pieces(mesh: &Mesh, plane: &Plane, cut: u32, snap: f64) -> Result<Pieces, SplitError> {
     Ok(match split(mesh, plane, cut, snap)? {
         Split::Both { negative, positive } => Pieces {
-            negative: connected_components(&negative),
-            positive: connected_components(&positive),
+            negative: into_components(negative),
+            positive: into_components(positive),
         },
         Split::Negative => Pieces {
             negative: connected_components(mesh),

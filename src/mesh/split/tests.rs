@@ -73,7 +73,11 @@ fn cube_cut_in_half() {
     assert!((neg.signed_volume() - 0.5).abs() < 1e-12);
     assert!((cap_area(&neg) - 1.0).abs() < 1e-12);
     // The negative half's cap faces +Z, the positive half's −Z.
-    let f = neg.origins().iter().position(|&o| o == FaceOrigin::Cap(7)).unwrap();
+    let f = neg
+        .origins()
+        .iter()
+        .position(|&o| o == FaceOrigin::Cap(7))
+        .unwrap();
     assert!(neg.face_cross(f).z > 0.0);
 }
 
@@ -81,7 +85,10 @@ fn cube_cut_in_half() {
 fn cube_cut_through_a_diagonal_of_vertices() {
     // The plane x = y passes through four vertices and splits two faces' diagonals.
     let m = cuboid(DVec3::ZERO, DVec3::ONE);
-    let (neg, pos) = both(&m, Plane::new(DVec3::ZERO, DVec3::new(1.0, -1.0, 0.0)).unwrap());
+    let (neg, pos) = both(
+        &m,
+        Plane::new(DVec3::ZERO, DVec3::new(1.0, -1.0, 0.0)).unwrap(),
+    );
     assert_halves_ok(&m, &neg, &pos);
     assert!((cap_area(&neg) - 2f64.sqrt()).abs() < 1e-12);
 }
@@ -101,10 +108,16 @@ fn vertex_within_snap_goes_onto_the_plane() {
     // counts as lying in it, so the plane only touches the cube.
     let m = cuboid(DVec3::ZERO, DVec3::ONE);
     let near_top = Plane::new(DVec3::new(0.0, 0.0, 1.0 - 1e-12), DVec3::Z).unwrap();
-    assert!(matches!(split(&m, &near_top, 0, snap_tolerance(&m)).unwrap(), Split::Negative));
+    assert!(matches!(
+        split(&m, &near_top, 0, snap_tolerance(&m)).unwrap(),
+        Split::Negative
+    ));
     // A plane just below a vertex row, inside the snap distance, moves the row onto it.
     let m = grid_box(4);
-    let (neg, pos) = both(&m, Plane::new(DVec3::new(0.0, 0.0, 0.5 - 1e-9), DVec3::Z).unwrap());
+    let (neg, pos) = both(
+        &m,
+        Plane::new(DVec3::new(0.0, 0.0, 0.5 - 1e-9), DVec3::Z).unwrap(),
+    );
     assert_halves_ok(&m, &neg, &pos);
     assert!(neg.vertices().iter().all(|v| v.z <= 0.5 - 1e-9));
     assert!((neg.signed_volume() - (0.5 - 1e-9)).abs() < 1e-12);
@@ -124,7 +137,10 @@ fn torus_mid_plane_gives_annulus_with_hole() {
 #[test]
 fn torus_cut_through_axis_gives_one_piece_per_side() {
     let m = torus(DVec3::ZERO, 20.0, 6.0, 48, 24);
-    let (neg, pos) = both(&m, Plane::new(DVec3::ZERO, DVec3::new(1.0, 0.3, 0.0)).unwrap());
+    let (neg, pos) = both(
+        &m,
+        Plane::new(DVec3::ZERO, DVec3::new(1.0, 0.3, 0.0)).unwrap(),
+    );
     assert_halves_ok(&m, &neg, &pos);
     assert_eq!(connected_components(&neg).len(), 1);
     assert_eq!(connected_components(&pos).len(), 1);
@@ -175,8 +191,18 @@ fn section_touching_itself_at_a_vertex() {
     // Two tetrahedra sharing only their apex (edges stay manifold): the plane z = 0
     // through the apex cuts two triangles that touch at that vertex.
     let d = |x, y, z| DVec3::new(x, y, z);
-    let left = tetra([d(0., 0., 0.), d(-2., -1., -1.), d(-2., 1., -1.), d(-2., 0., 1.)]);
-    let right = tetra([d(0., 0., 0.), d(2., -1., -1.), d(2., 1., -1.), d(2., 0., 1.)]);
+    let left = tetra([
+        d(0., 0., 0.),
+        d(-2., -1., -1.),
+        d(-2., 1., -1.),
+        d(-2., 0., 1.),
+    ]);
+    let right = tetra([
+        d(0., 0., 0.),
+        d(2., -1., -1.),
+        d(2., 1., -1.),
+        d(2., 0., 1.),
+    ]);
     let m = weld_exact(merged(left, right));
     check_closed(&m).unwrap();
     assert_eq!(m.vertices().len(), 7);
