@@ -1,0 +1,427 @@
+//! The best print pose of a piece and its placement on the bed.
+//!
+//! A piece prints resting on a facet of its convex hull (coplanar hull triangles merged,
+//! see `hull.rs`), and only in a pose where its centre of mass lies over that facet.
+//! Among those stable poses the best has the least overhang; poses within
+//! [`PoseOptions::tie_tolerance_mm2`] of the least go to the one with the larger bed
+//! contact, then to the larger contact polygon.
+//!
+//! "Bed contact" is the area of the downward faces that rest on the bed (those the
+//! overhang rule excuses), not the area of the hull facet: an open box standing on its
+//! rim touches the bed with the rim only. A facet spanning a concavity (the three arm
+//! ends of a jack) can be stable with no contact area at all.
+//!
+//! [`PoseMode::Unconstrained`] searches the whole sphere of directions instead (a
+//! Fibonacci sphere plus every facet normal, then a pattern search around the best
+//! few), for comparison with what tilting without balance would buy.
+
+use std::cmp::Ordering;
+
+use glam::{DMat3, DQuat, DVec2, DVec3};
+use parry3d_f64::transformation::ConvexHullError;
+
+use super::hull::{HullFacets, hull_facets, planar_hull_contains};
+use super::overhang::{Overhang, OverhangEvaluator, OverhangOptions, lowest};
+use crate::mesh::Mesh;
+
+/// The centre of mass must project this far (relative to the diagonal) inside the
+/// contact polygon: "strictly inside", with room only for rounding, so a centre of
+/// mass exactly over an edge is not called stable.
+const STABILITY_MARGIN_REL: f64 = 1e-9;
+
+/// Directions on the Fibonacci sphere that the unconstrained search starts from.
+const SPHERE_DIRECTIONS: usize = 3000;
+/// How many of the best directions the unconstrained search refines.
+const REFINE_SEEDS: usize = 8;
+/// Refinement steps per seed; the radius halves after each step that finds nothing better.
+const REFINE_ROUNDS: usize = 10;
+/// Directions tried on each refinement circle.
+const REFINE_SPOKES: usize = 12;
+/// Tied directions compared by clearance (each comparison is one pass over the faces).
+const CLEARANCE_PEERS: usize = 256;
+
+/// Which poses [`best_pose`] may choose.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub enum PoseMode {
+    /// Resting on a hull facet with the centre of mass over it (what a printer can do).
+    #[default]
+    Stable,
+    /// Any direction on the sphere, balanced or not (for comparison only).
+    Unconstrained,
+}
+
+/// Settings of the pose search.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct PoseOptions {
+    /// The overhang rule.
+    pub overhang: OverhangOptions,
+    /// Poses within this much overhang of the least are ties, won by the larger contact (mm²).
+    pub tie_tolerance_mm2: f64,
+    /// Which poses are allowed.
+    pub mode: PoseMode,
+}
+
+impl Default for PoseOptions {
+    fn default() -> Self {
+        PoseOptions {
+            overhang: OverhangOptions::default(),
+            tie_tolerance_mm2: 1.0,
+            mode: PoseMode::Stable,
+        }
+    }
+}
+
+impl PoseOptions {
+    /// Returns these options with another pose mode.
+    pub fn with_mode(mut self, mode: PoseMode) -> Self {
+        self.mode = mode;
+        self
+    }
+
+    /// Returns these options with another overhang rule.
+    pub fn with_overhang(mut self, overhang: OverhangOptions) -> Self {
+        self.overhang = overhang;
+        self
+    }
+
+    /// Returns these options with another tie tolerance (mm²).
+    pub fn with_tie_tolerance_mm2(mut self, mm2: f64) -> Self {
+        self.tie_tolerance_mm2 = mm2;
+        self
+    }
+}
+
+/// A print pose of a piece.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct Pose {
+    /// Build direction, in the mesh's own frame (unit).
+    pub up: DVec3,
+    /// Proper rotation taking `up` to +Z (the smallest such rotation).
+    pub rotation: DMat3,
+    /// Overhang area in this pose (mm²).
+    pub overhang_mm2: f64,
+    /// Area of the downward faces resting on the bed (within the bed tolerance) (mm²).
+    pub contact_area_mm2: f64,
+    /// The centre of mass lies strictly over the contact polygon (in
+    /// [`PoseMode::Unconstrained`]: over the hull of the vertices within the bed tolerance).
+    pub stable: bool,
+}
+
+/// Why no pose could be found: the input is not a solid.
+#[derive(Debug, PartialEq, thiserror::Error)]
+pub enum PoseError {
+    /// The mesh has no faces with area.
+    #[error("the mesh has no faces with area")]
+    Empty,
+    /// A solid needs at least four corners.
+    #[error("the mesh uses only {points} vertices; a solid needs at least 4")]
+    TooFewPoints {
+        /// Vertices the faces use.
+        points: usize,
+    },
+    /// All vertices lie in one plane (or on a line).
+    #[error("the mesh is flat: its convex hull encloses {volume_mm3:e} mm³")]
+    Flat {
+        /// Volume of the convex hull.
+        volume_mm3: f64,
+    },
+    /// parry could not build the convex hull.
+    #[error("convex hull failed")]
+    Hull(#[from] ConvexHullError),
+}
+
+/// The best print pose of `mesh` (see the module doc), or why there is none.
+///
+/// In [`PoseMode::Stable`], if rounding leaves no facet with the centre of mass
+/// strictly inside it (only possible when it sits exactly over an edge, or for an
+/// open mesh whose "centre of mass" is meaningless), the facet whose plane is closest
+/// to the centre of mass is returned with `stable: false`: for a closed solid that is
+/// the facet it would physically settle on.
+pub fn best_pose(mesh: &Mesh, opts: &PoseOptions) -> Result<Pose, PoseError> {
+    let eval = OverhangEvaluator::new(mesh, &opts.overhang);
+    if eval.face_count() == 0 {
+        return Err(PoseError::Empty);
+    }
+    let hull = hull_facets(eval.vertices())?;
+    let com = centre_of_mass(mesh, hull.diagonal);
+    let search = Search {
+        eval: &eval,
+        hull: &hull,
+        com,
+        tie: opts.tie_tolerance_mm2.max(0.0),
+        bed_tolerance: opts.overhang.bed_tolerance_mm,
+    };
+    Ok(match opts.mode {
+        PoseMode::Stable => search.stable(),
+        PoseMode::Unconstrained => search.unconstrained(),
+    })
+}
+
+/// Rotation and translation (`p ↦ rotation · p + translation`) that put `mesh` in
+/// `pose`, resting on z = 0 with its bounding box centred on x = y = 0.
+pub fn place_on_bed(mesh: &Mesh, pose: &Pose) -> (DMat3, DVec3) {
+    let r = pose.rotation;
+    let mut lo = DVec3::INFINITY;
+    let mut hi = DVec3::NEG_INFINITY;
+    for v in mesh.vertices() {
+        let p = r * *v;
+        lo = lo.min(p);
+        hi = hi.max(p);
+    }
+    if !lo.is_finite() {
+        return (r, DVec3::ZERO);
+    }
+    let t = DVec3::new(-0.5 * (lo.x + hi.x), -0.5 * (lo.y + hi.y), -lo.z);
+    (r, t)
+}
+
+/// The smallest proper rotation taking unit `up` to +Z.
+fn rotation_to_z(up: DVec3) -> DMat3 {
+    DMat3::from_quat(DQuat::from_rotation_arc(up, DVec3::Z))
+}
+
+/// Centre of mass of the solid; for a mesh enclosing no volume (open or flat), the
+/// area-weighted centre of its surface, the best guess there is.
+fn centre_of_mass(mesh: &Mesh, diagonal: f64) -> DVec3 {
+    let (volume, c) = mesh.volume_and_centroid();
+    if volume.abs() > 1e-12 * diagonal.powi(3) {
+        return c;
+    }
+    let mut sum = DVec3::ZERO;
+    let mut area = 0.0;
+    for f in 0..mesh.face_count() {
+        let a = 0.5 * mesh.face_cross(f).length();
+        let [p, q, r] = mesh.triangle(f);
+        sum += (p + q + r) * (a / 3.0);
+        area += a;
+    }
+    if area > 0.0 { sum / area } else { c }
+}
+
+/// One evaluated build direction.
+#[derive(Clone, Copy, Debug)]
+struct Candidate {
+    up: DVec3,
+    result: Overhang,
+    /// Area of the contact polygon: the last tie-break, so that a pose on a big facet
+    /// beats one on a sliver when neither touches the bed with a face.
+    polygon_mm2: f64,
+}
+
+struct Search<'a> {
+    eval: &'a OverhangEvaluator,
+    hull: &'a HullFacets,
+    com: DVec3,
+    tie: f64,
+    bed_tolerance: f64,
+}
+
+impl Search<'_> {
+    fn stable(&self) -> Pose {
+        let hull = self.hull;
+        let margin = STABILITY_MARGIN_REL * hull.diagonal;
+        // Facets are largest first: big flat faces are the likely winners, and a good
+        // early bound lets the evaluator give up on the rest sooner.
+        let mut best = f64::INFINITY;
+        let mut kept: Vec<Candidate> = Vec::new();
+        for (f, facet) in hull.facets.iter().enumerate() {
+            if hull.support_margin(f, self.com) <= margin {
+                continue;
+            }
+            let up = -facet.normal;
+            if let Some(result) = self
+                .eval
+                .evaluate_bounded(up, -facet.offset, best + self.tie)
+            {
+                best = best.min(result.overhang_mm2);
+                kept.push(Candidate {
+                    up,
+                    result,
+                    polygon_mm2: facet.area,
+                });
+            }
+        }
+        if let Some(c) = choose(&kept, self.tie) {
+            return self.pose(c, true);
+        }
+        let fallback = (0..hull.facets.len()).min_by(|&a, &b| {
+            hull.depth(a, self.com)
+                .abs()
+                .total_cmp(&hull.depth(b, self.com).abs())
+        });
+        let Some(f) = fallback else {
+            // No facets at all cannot come out of a hull with volume; answer plainly.
+            return self.pose(self.candidate(DVec3::Z, 0.0), false);
+        };
+        let facet = &hull.facets[f];
+        let up = -facet.normal;
+        let result = self.eval.evaluate_with_floor(up, -facet.offset);
+        self.pose(
+            Candidate {
+                up,
+                result,
+                polygon_mm2: facet.area,
+            },
+            false,
+        )
+    }
+
+    fn unconstrained(&self) -> Pose {
+        let mut best = f64::INFINITY;
+        let mut kept: Vec<Candidate> = Vec::new();
+        let mut consider = |up: DVec3, kept: &mut Vec<Candidate>| {
+            let floor = lowest(&self.hull.vertices, up);
+            if let Some(result) = self.eval.evaluate_bounded(up, floor, best + self.tie) {
+                best = best.min(result.overhang_mm2);
+                kept.push(Candidate {
+                    up,
+                    result,
+                    polygon_mm2: 0.0,
+                });
+            }
+        };
+        for k in 0..SPHERE_DIRECTIONS {
+            consider(fibonacci(k, SPHERE_DIRECTIONS), &mut kept);
+        }
+        // Flat faces are exactly where the area jumps; the sphere alone would miss them.
+        for facet in &self.hull.facets {
+            consider(-facet.normal, &mut kept);
+        }
+        // Refine around the best few: overhang is piecewise constant in the direction,
+        // so this is a pattern search on shrinking circles, not a gradient descent.
+        let mut seeds = kept.clone();
+        seeds.sort_by(rank);
+        seeds.truncate(REFINE_SEEDS);
+        let spacing = (4.0 * std::f64::consts::PI / SPHERE_DIRECTIONS as f64).sqrt();
+        for seed in seeds {
+            let mut centre = seed;
+            let mut radius = spacing;
+            for round in 0..REFINE_ROUNDS {
+                let (u, v) = centre.up.any_orthonormal_pair();
+                let start = kept.len();
+                for s in 0..REFINE_SPOKES {
+                    let phi = (s as f64 + 0.5 * (round % 2) as f64) * std::f64::consts::TAU
+                        / REFINE_SPOKES as f64;
+                    let dir =
+                        centre.up * radius.cos() + (u * phi.cos() + v * phi.sin()) * radius.sin();
+                    consider(dir.normalize(), &mut kept);
+                }
+                let better = kept[start..]
+                    .iter()
+                    .copied()
+                    .filter(|c| rank(c, &centre) == Ordering::Less)
+                    .min_by(rank);
+                match better {
+                    Some(c) => centre = c,
+                    None => radius *= 0.5,
+                }
+            }
+        }
+        let Some(first) = choose(&kept, self.tie) else {
+            return self.pose(self.candidate(DVec3::Z, 0.0), false);
+        };
+        // Directions form a continuum, so many may tie with `first` (a whole region
+        // without overhang, say). Among those with the same contact, take the one
+        // farthest from any face's critical angle rather than one on the region's rim,
+        // where rounding decides.
+        let least = kept
+            .iter()
+            .map(|c| c.result.overhang_mm2)
+            .fold(f64::INFINITY, f64::min);
+        let mut peers: Vec<Candidate> = kept
+            .iter()
+            .filter(|c| {
+                c.result.overhang_mm2 <= least + self.tie
+                    && c.result.bed_mm2
+                        >= first.result.bed_mm2 - 1e-9 * (1.0 + first.result.bed_mm2)
+            })
+            .copied()
+            .collect();
+        peers.sort_by(rank);
+        peers.truncate(CLEARANCE_PEERS);
+        let c = peers
+            .into_iter()
+            .map(|c| (self.eval.clearance(c.up), c))
+            .max_by(|a, b| a.0.total_cmp(&b.0))
+            .map_or(first, |(_, c)| c);
+        let stable = self.balanced(c.up);
+        self.pose(c, stable)
+    }
+
+    /// Evaluates `up` from scratch.
+    fn candidate(&self, up: DVec3, polygon_mm2: f64) -> Candidate {
+        let floor = lowest(&self.hull.vertices, up);
+        Candidate {
+            up,
+            result: self.eval.evaluate_with_floor(up, floor),
+            polygon_mm2,
+        }
+    }
+
+    /// Is the centre of mass strictly over the hull of the vertices resting on the bed?
+    fn balanced(&self, up: DVec3) -> bool {
+        let floor = lowest(&self.hull.vertices, up);
+        let (u, v) = up.any_orthonormal_pair();
+        let mut feet: Vec<DVec2> = self
+            .hull
+            .vertices
+            .iter()
+            .filter(|p| p.dot(up) <= floor + self.bed_tolerance)
+            .map(|p| DVec2::new(p.dot(u), p.dot(v)))
+            .collect();
+        let c = DVec2::new(self.com.dot(u), self.com.dot(v));
+        planar_hull_contains(&mut feet, c, STABILITY_MARGIN_REL * self.hull.diagonal)
+    }
+
+    fn pose(&self, c: Candidate, stable: bool) -> Pose {
+        Pose {
+            up: c.up,
+            rotation: rotation_to_z(c.up),
+            overhang_mm2: c.result.overhang_mm2,
+            contact_area_mm2: c.result.bed_mm2,
+            stable,
+        }
+    }
+}
+
+/// Least overhang first, then larger contact: the order the refinement climbs.
+fn rank(a: &Candidate, b: &Candidate) -> Ordering {
+    a.result
+        .overhang_mm2
+        .total_cmp(&b.result.overhang_mm2)
+        .then(b.result.bed_mm2.total_cmp(&a.result.bed_mm2))
+}
+
+/// The least overhang; among candidates within `tie` of it, the largest bed contact,
+/// then the largest contact polygon, then the first.
+fn choose(cands: &[Candidate], tie: f64) -> Option<Candidate> {
+    let least = cands
+        .iter()
+        .map(|c| c.result.overhang_mm2)
+        .fold(f64::INFINITY, f64::min);
+    cands
+        .iter()
+        .filter(|c| c.result.overhang_mm2 <= least + tie)
+        .copied()
+        .reduce(|best, c| {
+            let key = |c: &Candidate| (c.result.bed_mm2, c.polygon_mm2);
+            let (kb, kc) = (key(&best), key(&c));
+            if kc.0 > kb.0 || (kc.0 == kb.0 && kc.1 > kb.1) {
+                c
+            } else {
+                best
+            }
+        })
+}
+
+/// Point `k` of `n` on the Fibonacci sphere (near-uniform directions).
+fn fibonacci(k: usize, n: usize) -> DVec3 {
+    let z = 1.0 - (2.0 * k as f64 + 1.0) / n as f64;
+    let r = (1.0 - z * z).max(0.0).sqrt();
+    let phi = k as f64 * std::f64::consts::PI * (3.0 - 5f64.sqrt());
+    DVec3::new(r * phi.cos(), r * phi.sin(), z)
+}
+
+#[cfg(test)]
+#[path = "pose_tests.rs"]
+mod tests;

@@ -1,0 +1,333 @@
+use super::*;
+use crate::mesh::Mesh;
+use crate::printability::hull::hull_facets;
+use crate::printability::test_meshes::synthetic;
+use glam::{DMat3, DQuat, DVec3};
+use proptest::prelude::*;
+
+fn cuboid(min: DVec3, max: DVec3) -> Mesh {
+    let v: Vec<DVec3> = (0..8)
+        .map(|i| {
+            DVec3::new(
+                if i & 1 == 0 { min.x } else { max.x },
+                if i & 2 == 0 { min.y } else { max.y },
+                if i & 4 == 0 { min.z } else { max.z },
+            )
+        })
+        .collect();
+    let f = vec![
+        [0, 2, 1],
+        [1, 2, 3],
+        [4, 5, 6],
+        [5, 7, 6],
+        [0, 1, 4],
+        [1, 5, 4],
+        [2, 6, 3],
+        [3, 6, 7],
+        [0, 4, 2],
+        [2, 4, 6],
+        [1, 3, 5],
+        [3, 7, 5],
+    ];
+    Mesh::new(v, f).unwrap()
+}
+
+/// A UV hemisphere of radius `r`, dome up, closed by a flat disc fan on z = 0.
+fn hemisphere(r: f64, rings: usize, segments: usize) -> Mesh {
+    let mut v = vec![DVec3::new(0.0, 0.0, r)];
+    for k in 1..=rings {
+        let theta = std::f64::consts::FRAC_PI_2 * k as f64 / rings as f64;
+        // The equator ring gets z = 0 exactly, so the disc is exactly planar.
+        let z = if k == rings { 0.0 } else { r * theta.cos() };
+        for j in 0..segments {
+            let phi = std::f64::consts::TAU * j as f64 / segments as f64;
+            v.push(DVec3::new(
+                r * theta.sin() * phi.cos(),
+                r * theta.sin() * phi.sin(),
+                z,
+            ));
+        }
+    }
+    let centre = v.len() as u32;
+    v.push(DVec3::ZERO);
+    let ring = |k: usize, j: usize| (1 + (k - 1) * segments + j % segments) as u32;
+    let mut f = Vec::new();
+    for j in 0..segments {
+        f.push([0, ring(1, j), ring(1, j + 1)]);
+        for k in 1..rings {
+            let (a, b) = (ring(k, j), ring(k, j + 1));
+            let (c, d) = (ring(k + 1, j), ring(k + 1, j + 1));
+            f.push([a, c, d]);
+            f.push([a, d, b]);
+        }
+        f.push([centre, ring(rings, j + 1), ring(rings, j)]);
+    }
+    Mesh::new(v, f).unwrap()
+}
+
+fn rotated(mesh: &Mesh, rot: DMat3) -> Mesh {
+    let mut m = mesh.clone();
+    m.transform(rot, DVec3::ZERO);
+    m
+}
+
+fn stable(mesh: &Mesh) -> Pose {
+    best_pose(mesh, &PoseOptions::default()).unwrap()
+}
+
+fn unconstrained(mesh: &Mesh) -> Pose {
+    best_pose(
+        mesh,
+        &PoseOptions::default().with_mode(PoseMode::Unconstrained),
+    )
+    .unwrap()
+}
+
+/// Every pose must be a proper rotation that takes `up` to +Z.
+fn assert_pose_consistent(p: &Pose) {
+    assert!(
+        (p.up.length() - 1.0).abs() < 1e-12,
+        "up {} is not unit",
+        p.up
+    );
+    assert!(
+        (p.rotation * p.up - DVec3::Z).length() < 1e-12,
+        "rotation takes {} to {}",
+        p.up,
+        p.rotation * p.up
+    );
+    assert!((p.rotation.determinant() - 1.0).abs() < 1e-12);
+    let should_be_identity = p.rotation.transpose() * p.rotation;
+    assert!(should_be_identity.abs_diff_eq(DMat3::IDENTITY, 1e-12));
+}
+
+fn parallel(a: DVec3, b: DVec3) -> bool {
+    a.normalize().cross(b.normalize()).length() < 1e-9
+}
+
+#[test]
+fn hemisphere_volume_is_positive() {
+    // Guards the test shape itself: the winding must be outward.
+    assert!(hemisphere(20.0, 16, 64).signed_volume() > 0.0);
+}
+
+#[test]
+fn cube_rests_on_a_face() {
+    let p = stable(&cuboid(DVec3::ZERO, DVec3::splat(10.0)));
+    assert_pose_consistent(&p);
+    assert_eq!(p.overhang_mm2, 0.0);
+    assert!((p.contact_area_mm2 - 100.0).abs() < 1e-9);
+    assert!(p.stable);
+    assert!(
+        [DVec3::X, DVec3::Y, DVec3::Z]
+            .iter()
+            .any(|a| parallel(p.up, *a))
+    );
+}
+
+#[test]
+fn flat_cap_is_one_merged_facet() {
+    let segments = 64;
+    let m = hemisphere(20.0, 16, segments);
+    let hull = hull_facets(m.vertices()).unwrap();
+    let down: Vec<_> = hull
+        .facets
+        .iter()
+        .filter(|f| f.normal.dot(-DVec3::Z) > 0.999)
+        .collect();
+    assert_eq!(down.len(), 1, "the disc must come out as one facet");
+    let polygon = 0.5 * segments as f64 * 400.0 * (std::f64::consts::TAU / segments as f64).sin();
+    assert!((down[0].area - polygon).abs() < 1e-9 * polygon);
+    assert_eq!(down[0].normal, -DVec3::Z);
+    // The dome is curved: no other facet may have merged more than its own triangle's
+    // worth of neighbours (the largest dome triangle is far below the disc).
+    assert!(hull.facets[1..].iter().all(|f| f.area < 0.1 * polygon));
+}
+
+#[test]
+fn hemisphere_rests_on_its_flat_face() {
+    let m = hemisphere(20.0, 16, 64);
+    let p = stable(&m);
+    assert_pose_consistent(&p);
+    assert_eq!(p.up, DVec3::Z);
+    assert_eq!(p.overhang_mm2, 0.0);
+    assert!(p.stable);
+    let disc = 0.5 * 64.0 * 400.0 * (std::f64::consts::TAU / 64.0).sin();
+    assert!((p.contact_area_mm2 - disc).abs() < 1e-9 * disc);
+}
+
+#[test]
+fn t_shape_lies_flat_on_its_side() {
+    // Both "upside down on the bar" (contact 600) and "on its side" (contact 1000) have
+    // no overhang; the tie goes to the larger contact.
+    let p = stable(&synthetic("t_shape"));
+    assert_pose_consistent(&p);
+    assert!(p.overhang_mm2 < 1e-9, "{p:?}");
+    assert!(parallel(p.up, DVec3::Y), "{p:?}");
+    assert!((p.contact_area_mm2 - 1000.0).abs() < 1e-6, "{p:?}");
+}
+
+#[test]
+fn open_box_prints_opening_up() {
+    let p = stable(&synthetic("open_box"));
+    assert_pose_consistent(&p);
+    assert!(p.overhang_mm2 < 1e-9, "{p:?}");
+    assert!((p.up - -DVec3::Z).length() < 1e-9, "{p:?}");
+    assert!((p.contact_area_mm2 - 1600.0).abs() < 1e-6, "{p:?}");
+}
+
+#[test]
+fn arch_stands_with_its_tunnel_vertical() {
+    let p = stable(&synthetic("arch"));
+    assert_pose_consistent(&p);
+    assert!(p.overhang_mm2 < 1e-9, "{p:?}");
+    assert!(parallel(p.up, DVec3::Y), "{p:?}");
+}
+
+#[test]
+fn ramps_have_a_pose_without_overhang() {
+    let p = stable(&synthetic("ramps"));
+    assert_pose_consistent(&p);
+    assert!(p.overhang_mm2 < 1e-9, "{p:?}");
+    assert!(p.stable);
+}
+
+#[test]
+fn jack_needs_no_support_once_tilted() {
+    // The hull facet across three arm ends has normal ∝ (±1, ±1, ±1): resting on it
+    // tilts every face ≥ 45° from down, and the centre of mass lies over it. It touches
+    // the bed only at three corners, so the bed contact is zero.
+    let p = stable(&synthetic("jack"));
+    assert_pose_consistent(&p);
+    assert!(p.overhang_mm2 < 1e-9, "{p:?}");
+    assert!(p.stable);
+    let q = unconstrained(&synthetic("jack"));
+    assert_pose_consistent(&q);
+    assert!(q.overhang_mm2 < 1e-9, "{q:?}");
+}
+
+#[test]
+fn unconstrained_is_never_worse_than_stable() {
+    for name in ["t_shape", "ramps", "arch", "open_box", "mushroom"] {
+        let m = synthetic(name);
+        let (s, u) = (stable(&m), unconstrained(&m));
+        assert_pose_consistent(&u);
+        assert!(
+            u.overhang_mm2 <= s.overhang_mm2 + 1e-9,
+            "{name}: {u:?} vs {s:?}"
+        );
+    }
+}
+
+#[test]
+fn placement_rests_on_the_bed_centred() {
+    for name in ["t_shape", "arch", "mushroom"] {
+        let m = synthetic(name);
+        let p = stable(&m);
+        let (r, t) = place_on_bed(&m, &p);
+        let mut placed = m.clone();
+        placed.transform(r, t);
+        let b = placed.aabb().unwrap();
+        assert!(b.min.z.abs() < 1e-9, "{name}: {b:?}");
+        assert!(
+            b.center().x.abs() < 1e-9 && b.center().y.abs() < 1e-9,
+            "{name}: {b:?}"
+        );
+        // In its placed frame the piece has the same overhang with up = +Z.
+        let again = crate::printability::overhang_area(&placed, DVec3::Z, &Default::default());
+        assert!((again - p.overhang_mm2).abs() < 1e-6, "{name}");
+    }
+}
+
+#[test]
+fn degenerate_meshes_are_errors() {
+    assert_eq!(
+        best_pose(&Mesh::default(), &PoseOptions::default()),
+        Err(PoseError::Empty)
+    );
+    let tri = Mesh::new(vec![DVec3::ZERO, DVec3::X, DVec3::Y], vec![[0, 1, 2]]).unwrap();
+    assert_eq!(
+        best_pose(&tri, &PoseOptions::default()),
+        Err(PoseError::TooFewPoints { points: 3 })
+    );
+    let square = Mesh::new(
+        vec![DVec3::ZERO, DVec3::X, DVec3::new(1.0, 1.0, 0.0), DVec3::Y],
+        vec![[0, 1, 2], [0, 2, 3]],
+    )
+    .unwrap();
+    assert!(matches!(
+        best_pose(&square, &PoseOptions::default()),
+        Err(PoseError::Flat { .. })
+    ));
+    let collinear = Mesh::new(
+        (0..6).map(|i| DVec3::X * i as f64).collect(),
+        vec![[0, 1, 2], [3, 4, 5]],
+    )
+    .unwrap();
+    assert!(best_pose(&collinear, &PoseOptions::default()).is_err());
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(32))]
+
+    #[test]
+    fn hemisphere_finds_its_cap_in_any_orientation(
+        axis in prop::array::uniform3(-1.0f64..1.0),
+        angle in -3.2f64..3.2,
+    ) {
+        let axis = DVec3::from(axis);
+        prop_assume!(axis.length() > 1e-3);
+        let rot = DMat3::from_quat(DQuat::from_axis_angle(axis.normalize(), angle));
+        let p = stable(&rotated(&hemisphere(20.0, 12, 48), rot));
+        assert_pose_consistent(&p);
+        prop_assert!(p.overhang_mm2 == 0.0, "{p:?}");
+        prop_assert!((p.up - rot * DVec3::Z).length() < 1e-9, "{p:?}");
+        prop_assert!(p.stable);
+    }
+
+    #[test]
+    fn random_hulls_get_a_consistent_stable_pose(
+        pts in prop::collection::vec(prop::array::uniform3(-10.0f64..10.0), 8..40),
+    ) {
+        let pts: Vec<DVec3> = pts.into_iter().map(DVec3::from).collect();
+        let Ok((v, f)) = parry3d_f64::transformation::try_convex_hull(&pts) else {
+            return Ok(());
+        };
+        let m = Mesh::new(v, f).unwrap();
+        prop_assume!(m.signed_volume() > 1.0);
+        let p = stable(&m);
+        assert_pose_consistent(&p);
+        // A closed convex solid always has a facet under its centre of mass.
+        prop_assert!(p.stable, "{p:?}");
+        // The pruned search must agree with evaluating every stable facet in full.
+        let hull = hull_facets(m.vertices()).unwrap();
+        let (_, com) = m.volume_and_centroid();
+        let least = (0..hull.facets.len())
+            .filter(|&f| hull.support_margin(f, com) > 1e-9 * hull.diagonal)
+            .map(|f| crate::printability::overhang_area(&m, -hull.facets[f].normal, &Default::default()))
+            .fold(f64::INFINITY, f64::min);
+        prop_assert!(p.overhang_mm2 <= least + 1.0 + 1e-9, "{p:?} vs {least}");
+        prop_assert!(p.overhang_mm2 >= least - 1e-9, "{p:?} vs {least}");
+    }
+}
+
+#[test]
+fn no_stable_facet_falls_back_to_the_nearest_plane() {
+    // A centre of mass outside the hull (what an open mesh can produce) lies over no
+    // facet; the search must still answer, and say the pose is not stable.
+    let m = cuboid(DVec3::ZERO, DVec3::splat(10.0));
+    let eval = OverhangEvaluator::new(&m, &OverhangOptions::default());
+    let hull = hull_facets(eval.vertices()).unwrap();
+    let search = Search {
+        eval: &eval,
+        hull: &hull,
+        com: DVec3::splat(50.0),
+        tie: 1.0,
+        bed_tolerance: 0.2,
+    };
+    let p = search.stable();
+    assert_pose_consistent(&p);
+    assert!(!p.stable);
+    // The +X, +Y and +Z faces are the nearest planes (40 mm); it rests on one of them.
+    assert!([DVec3::X, DVec3::Y, DVec3::Z].contains(&-p.up), "{p:?}");
+}
