@@ -1,0 +1,153 @@
+//! Argument parsing and the subcommands.
+
+mod bench;
+mod cut;
+mod inspect;
+mod orient;
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+use anyhow::Context;
+use clap::{Args, Parser, Subcommand};
+use cleave::mesh::{Mesh, read_stl};
+use cleave::printability::{OverhangOptions, PoseMode, PoseOptions};
+
+/// Cut hard-to-print models into pieces that print without support material.
+#[derive(Parser)]
+#[command(name = "cleave", version, about)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Report a model's size, topology, overhang as stored and its best print pose.
+    Inspect(inspect::InspectArgs),
+    /// Write the model rotated into its best print pose, resting on z = 0.
+    Orient(orient::OrientArgs),
+    /// Cut the model with one plane and write every resulting piece.
+    Cut(cut::CutArgs),
+    /// Measure the speed of the geometry core on one or more models.
+    Bench(bench::BenchArgs),
+}
+
+/// Settings of the overhang rule and pose search shared by several subcommands.
+#[derive(Args, Clone, Debug)]
+pub(crate) struct PrintArgs {
+    /// Faces steeper than this many degrees from vertical, facing down, overhang.
+    #[arg(long, default_value_t = 45.0, value_name = "DEG")]
+    critical_angle: f64,
+    /// Faces within this height of the lowest point rest on the bed (mm).
+    #[arg(long, default_value_t = 0.2, value_name = "MM")]
+    bed_tolerance: f64,
+    /// Allow any build direction, even one the part cannot stand in (comparison only).
+    #[arg(long)]
+    unconstrained: bool,
+}
+
+impl PrintArgs {
+    fn pose_options(&self) -> anyhow::Result<PoseOptions> {
+        if !(self.critical_angle > 0.0 && self.critical_angle < 90.0) {
+            anyhow::bail!("--critical-angle must be between 0 and 90 degrees");
+        }
+        if !(self.bed_tolerance >= 0.0 && self.bed_tolerance.is_finite()) {
+            anyhow::bail!("--bed-tolerance must be a non-negative length");
+        }
+        let overhang = OverhangOptions::default()
+            .with_critical_angle_deg(self.critical_angle)
+            .with_bed_tolerance_mm(self.bed_tolerance);
+        let mode = if self.unconstrained {
+            PoseMode::Unconstrained
+        } else {
+            PoseMode::Stable
+        };
+        Ok(PoseOptions::default()
+            .with_overhang(overhang)
+            .with_mode(mode))
+    }
+}
+
+/// Runs the command line and returns the process exit code.
+pub fn main() -> ExitCode {
+    let cli = match Cli::try_parse() {
+        Ok(cli) => cli,
+        Err(e) => {
+            // clap prints help and version to stdout with success, usage errors to stderr.
+            let _ = e.print();
+            return if e.use_stderr() {
+                ExitCode::from(2)
+            } else {
+                ExitCode::SUCCESS
+            };
+        }
+    };
+    let result = match cli.command {
+        Command::Inspect(a) => inspect::run(a),
+        Command::Orient(a) => orient::run(a),
+        Command::Cut(a) => cut::run(a),
+        Command::Bench(a) => bench::run(a),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            // A closed pipe (`cleave inspect x | head`) is not a failure.
+            if e.chain().any(|c| {
+                c.downcast_ref::<std::io::Error>()
+                    .is_some_and(|io| io.kind() == std::io::ErrorKind::BrokenPipe)
+            }) {
+                return ExitCode::SUCCESS;
+            }
+            eprintln!("cleave: {e:#}");
+            ExitCode::from(1)
+        }
+    }
+}
+
+/// A closed, outward-wound model ready for cutting and orienting.
+pub(crate) struct Model {
+    pub path: PathBuf,
+    pub mesh: Mesh,
+}
+
+/// Loads a model that must be a closed solid (inside-out files are turned right).
+pub(crate) fn load_solid(path: &Path) -> anyhow::Result<Model> {
+    let file = read_stl(path)?;
+    let mesh =
+        cleave::mesh::into_solid(file.mesh).with_context(|| format!("{}", path.display()))?;
+    Ok(Model {
+        path: path.to_path_buf(),
+        mesh,
+    })
+}
+
+/// Parses `X,Y,Z` into three finite numbers.
+pub(crate) fn parse_vec3(s: &str) -> Result<[f64; 3], String> {
+    let parts: Vec<&str> = s.split(',').map(str::trim).collect();
+    let [x, y, z] = parts[..] else {
+        return Err(format!("expected three numbers X,Y,Z, got {s:?}"));
+    };
+    let num = |t: &str| {
+        t.parse::<f64>()
+            .ok()
+            .filter(|v| v.is_finite())
+            .ok_or_else(|| format!("{t:?} is not a finite number"))
+    };
+    Ok([num(x)?, num(y)?, num(z)?])
+}
+
+/// Prints a JSON value on stdout followed by a newline.
+pub(crate) fn print_json(value: &serde_json::Value) -> anyhow::Result<()> {
+    let mut out = std::io::stdout().lock();
+    serde_json::to_writer_pretty(&mut out, value)?;
+    writeln!(out)?;
+    Ok(())
+}
+
+/// Rounds for human-facing JSON: keeps numbers readable without losing meaning.
+pub(crate) fn round(x: f64, digits: i32) -> f64 {
+    let k = 10f64.powi(digits);
+    (x * k).round() / k
+}

@@ -1,0 +1,9 @@
+//! Integration tests: one binary (faster to link), one module per area.
+
+/// Shared test meshes and helpers.
+mod util;
+
+/// The `cleave` binary: inspect, orient, cut, exit codes, bad input.
+mod cli;
+/// Geometry invariants on the real meshes: cuts stay closed, volumes add up, known answers.
+mod geometry;
