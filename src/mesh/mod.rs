@@ -18,3 +18,7 @@ pub use stl::{
     StlError, StlErrorKind, StlFile, StlFormat, parse_stl, read_stl, write_stl, write_stl_to,
 };
 pub use trimesh::{Aabb, FaceOrigin, InvalidMesh, Mesh};
+
+/// Analytic shapes for unit tests across the crate.
+#[cfg(test)]
+pub(crate) use trimesh::tests::cuboid;

@@ -4,9 +4,17 @@
 //! parry's `try_convex_hull` returns triangles; a flat face of the model (a cut face,
 //! the bottom of a box) comes back as many coplanar triangles, each of which alone
 //! may be too small to hold the centre of mass. Merging them gives the real polygon.
+//!
+//! parry's triangulation of a flat face is not clean when the face holds more points
+//! than its corners (a fan centre, points along an edge): it can contain zero-area
+//! triangles between collinear points, whose normals are pure rounding, and triangles
+//! folded over their neighbours, wound the wrong way. So only vertex distances decide
+//! which triangles form a facet, the interior of the hull decides which way it faces,
+//! and the contact polygon is the convex hull of the facet's corners, not the outline
+//! of its triangles.
 
 use glam::{DVec2, DVec3};
-use parry3d_f64::transformation::try_convex_hull;
+use parry3d_f64::transformation::{ConvexHullError, try_convex_hull};
 
 use super::pose::PoseError;
 
@@ -18,15 +26,27 @@ use super::pose::PoseError;
 /// surfaces would merge; adjacent hull triangles on a curved surface deviate from each
 /// other's plane by their sagitta, L²/2R (≥ 5e-5 mm even for 0.1 mm triangles on a
 /// 100 mm radius), so 1e-7 of the diagonal (1e-5 mm at 100 mm) keeps them apart.
+///
+/// This test alone decides: no angle test on the triangle's normal is added. Corners
+/// within `tol` of the plane already bound the tilt of a triangle of area A and
+/// perimeter P by about tol·P/A, which is tiny for any triangle whose normal means
+/// something; for a sliver the normal is rounding noise (a zero-area triangle across a
+/// fan-triangulated disc came out 0.09 rad off), and rejecting it on its normal split
+/// the disc in two.
 pub(crate) const PLANE_TOL_REL: f64 = 1e-7;
 
-/// Largest angle (radians) between a triangle's normal and its facet's normal.
+/// How far (relative to the diagonal, per coordinate) each point is moved, pseudo-randomly,
+/// before parry builds the hull: qhull's "joggle".
 ///
-/// Only a guard: the vertex distances above decide. The normal of a thin sliver is
-/// noisy (rounding / height), so a tighter angle would split exactly planar cut faces
-/// triangulated with slivers; 1e-3 rad (0.06°) is still far below the angle between
-/// neighbours on any curved surface we tessellate (0.1 rad on a 5120-face sphere).
-pub(crate) const ANGLE_TOL_RAD: f64 = 1e-3;
+/// parry's quickhull is not robust to exactly coplanar points, which every cut face and
+/// every flat face with an inner point (a fan centre, a point along an edge) brings: it
+/// then returns dents to inner points, folded triangles, and even faces with hull
+/// vertices far in front of them (13.6 mm on a 40 mm hemisphere cut through its disc
+/// centre). Moved points are in general position, far above its ≈1e-14 decision
+/// threshold; the hull is then answered with the original points, so exactly planar
+/// faces stay exactly planar, and the triangulation, convex for the moved points, is
+/// convex for the originals to within twice this, well inside [`PLANE_TOL_REL`].
+const JOGGLE_REL: f64 = 1e-8;
 
 /// A hull volume below this fraction of diagonal³ means the points are coplanar.
 const FLAT_VOLUME_REL: f64 = 1e-12;
@@ -42,8 +62,8 @@ pub(crate) struct Facet {
     pub offset: f64,
     /// Area of the polygon (mm²).
     pub area: f64,
-    /// This facet's boundary edges are `HullFacets::edges[edges.0..edges.1]`.
-    edges: (u32, u32),
+    /// The polygon's corners are `HullFacets::corners[corners.0..corners.1]`.
+    corners: (u32, u32),
 }
 
 /// The merged facets of a convex hull.
@@ -51,29 +71,37 @@ pub(crate) struct Facet {
 pub(crate) struct HullFacets {
     /// Hull vertices (a subset of the input points).
     pub vertices: Vec<DVec3>,
-    /// Contact polygons, largest first.
+    /// Contact polygons, in order of their largest triangle, largest first.
     pub facets: Vec<Facet>,
-    /// Boundary edges of all facets, counter-clockwise seen from outside.
-    edges: Vec<[u32; 2]>,
+    /// Corners of all contact polygons (indices into `vertices`), each polygon convex
+    /// and counter-clockwise seen from outside.
+    corners: Vec<u32>,
     /// Bounding-box diagonal of the hull: the scale of every tolerance.
     pub diagonal: f64,
 }
 
 impl HullFacets {
     /// Signed distance from the projection of `p` onto facet `f`'s plane to the nearest
-    /// edge of the polygon: positive inside, negative outside.
+    /// edge of the polygon: positive inside, negative outside (−∞ for a polygon with
+    /// fewer than three corners).
     pub fn support_margin(&self, f: usize, p: DVec3) -> f64 {
         let facet = &self.facets[f];
+        let corners = &self.corners[facet.corners.0 as usize..facet.corners.1 as usize];
+        if corners.len() < 3 {
+            return f64::NEG_INFINITY;
+        }
         let n = facet.normal;
         let q = p - (n.dot(p) - facet.offset) * n;
         let mut margin = f64::INFINITY;
-        for &[a, b] in &self.edges[facet.edges.0 as usize..facet.edges.1 as usize] {
-            let (a, b) = (self.vertices[a as usize], self.vertices[b as usize]);
+        let mut a = self.vertices[corners[corners.len() - 1] as usize];
+        for &i in corners {
+            let b = self.vertices[i as usize];
             let e = b - a;
             let len = e.length();
             if len > 0.0 {
                 margin = margin.min(n.dot(e.cross(q - a)) / len);
             }
+            a = b;
         }
         margin
     }
@@ -91,7 +119,7 @@ pub(crate) fn hull_facets(points: &[DVec3]) -> Result<HullFacets, PoseError> {
             points: points.len(),
         });
     }
-    let (vertices, mut tris) = try_convex_hull(points)?;
+    let (vertices, tris) = joggled_hull(points)?;
     let (lo, hi) = vertices
         .iter()
         .fold((DVec3::INFINITY, DVec3::NEG_INFINITY), |(lo, hi), v| {
@@ -106,16 +134,14 @@ pub(crate) fn hull_facets(points: &[DVec3]) -> Result<HullFacets, PoseError> {
             a.dot(b.cross(c))
         })
         .sum();
-    // parry documents counter-clockwise (outward) winding; turn it if not, rather than
-    // trust it blindly, so normals point out.
-    if vol6 < 0.0 {
-        tris.iter_mut().for_each(|t| t.swap(1, 2));
-    }
     let volume = vol6.abs() / 6.0;
     // A planar input comes back as a doubled flat polygon.
     if volume.is_nan() || volume <= FLAT_VOLUME_REL * diagonal.powi(3) {
         return Err(PoseError::Flat { volume_mm3: volume });
     }
+    // The mean of the hull's vertices lies strictly inside a hull with volume: every
+    // facet faces away from it, whichever way parry wound the facet's triangles.
+    let interior = vertices.iter().sum::<DVec3>() / vertices.len() as f64;
 
     let cross: Vec<DVec3> = tris
         .iter()
@@ -129,21 +155,19 @@ pub(crate) fn hull_facets(points: &[DVec3]) -> Result<HullFacets, PoseError> {
     // Grow each facet from the largest triangle not yet taken, testing every candidate
     // against the seed's plane (not its neighbour's), so a curved surface cannot creep
     // into one facet a little at a time.
-    let mut order: Vec<u32> = (0..tris.len() as u32).collect();
-    order.sort_unstable_by(|&a, &b| {
-        cross[b as usize]
-            .length_squared()
-            .total_cmp(&cross[a as usize].length_squared())
-            .then(a.cmp(&b))
-    });
+    // Keyed by the bits of the squared area (non-negative floats sort as their bits).
+    let mut order: Vec<(u64, u32)> = (0..tris.len() as u32)
+        .map(|t| (!cross[t as usize].length_squared().to_bits(), t))
+        .collect();
+    order.sort_unstable();
     let plane_tol = PLANE_TOL_REL * diagonal;
-    let cos_tol = ANGLE_TOL_RAD.cos();
     let mut region = vec![NONE; tris.len()];
     let mut members: Vec<u32> = Vec::new();
     let mut stack: Vec<u32> = Vec::new();
+    let mut points: Vec<(DVec2, u32)> = Vec::new();
     let mut facets = Vec::new();
-    let mut edges = Vec::new();
-    for &seed in &order {
+    let mut corners = Vec::new();
+    for &(_, seed) in &order {
         if region[seed as usize] != NONE {
             continue;
         }
@@ -154,8 +178,14 @@ pub(crate) fn hull_facets(points: &[DVec3]) -> Result<HullFacets, PoseError> {
             // Only zero-area triangles are left: they bound nothing a piece can rest on.
             break;
         }
-        let n0 = seed_cross / seed_len;
-        let d0 = n0.dot(vertices[tris[seed as usize][0] as usize]);
+        let a0 = vertices[tris[seed as usize][0] as usize];
+        // Outward: away from the interior (a folded triangle is wound inward).
+        let n0 = if seed_cross.dot(interior - a0) > 0.0 {
+            -seed_cross / seed_len
+        } else {
+            seed_cross / seed_len
+        };
+        let d0 = n0.dot(a0);
         members.clear();
         stack.clear();
         region[seed as usize] = r;
@@ -166,84 +196,218 @@ pub(crate) fn hull_facets(points: &[DVec3]) -> Result<HullFacets, PoseError> {
                 if nb == NONE || region[nb as usize] != NONE {
                     continue;
                 }
-                let c = cross[nb as usize];
+                // Distance alone decides (see `PLANE_TOL_REL`): not the triangle's normal,
+                // which is noise for a sliver, nor its winding, which parry may fold.
                 let in_plane = tris[nb as usize]
                     .iter()
                     .all(|&i| (n0.dot(vertices[i as usize]) - d0).abs() <= plane_tol);
-                let aligned = n0.dot(c) >= cos_tol * c.length();
-                if in_plane && aligned {
+                if in_plane {
                     region[nb as usize] = r;
                     stack.push(nb);
                 }
             }
         }
-        let sum: DVec3 = members.iter().map(|&t| cross[t as usize]).sum();
+        // Each triangle counted facing out, however it was wound.
+        let sum: DVec3 = members
+            .iter()
+            .map(|&t| {
+                let c = cross[t as usize];
+                if n0.dot(c) < 0.0 { -c } else { c }
+            })
+            .sum();
         // Divide rather than `normalize` (which multiplies by a rounded reciprocal), so a
         // facet in an axis plane gets an exactly axis-aligned normal.
         let len = sum.length();
         let normal = if len > 0.0 { sum / len } else { n0 };
-        let start = edges.len() as u32;
-        let mut offset = f64::NEG_INFINITY;
-        let mut area = 0.0;
-        for &t in &members {
-            let tri = tris[t as usize];
-            area += 0.5 * cross[t as usize].length();
-            for k in 0..3 {
-                offset = offset.max(normal.dot(vertices[tri[k] as usize]));
-                let nb = adj[t as usize][k];
-                if nb == NONE || region[nb as usize] != r {
-                    edges.push([tri[k], tri[(k + 1) % 3]]);
+        let offset = members
+            .iter()
+            .flat_map(|&t| tris[t as usize].map(|i| normal.dot(vertices[i as usize])))
+            .fold(f64::NEG_INFINITY, f64::max);
+        let start = corners.len() as u32;
+        let area;
+        if let [t] = members[..] {
+            // A lone triangle is its own polygon.
+            let [a, b, c] = tris[t as usize];
+            let ccw = normal.dot(cross[t as usize]) >= 0.0;
+            corners.extend(if ccw { [a, b, c] } else { [a, c, b] });
+            area = 0.5 * cross[t as usize].length();
+        } else {
+            // The convex hull of the corners in the facet's plane: right whatever slivers
+            // or folds parry's triangulation of the face contains.
+            let u = normal.any_orthonormal_vector();
+            let v = normal.cross(u);
+            points.clear();
+            for &t in &members {
+                for i in tris[t as usize] {
+                    let p = vertices[i as usize];
+                    points.push((DVec2::new(p.dot(u), p.dot(v)), i));
                 }
             }
+            points.sort_unstable_by_key(|&(_, i)| i);
+            points.dedup_by_key(|&mut (_, i)| i);
+            let polygon = convex_hull_2d(&mut points, |&(p, _)| p);
+            let n = polygon.len();
+            area = 0.5
+                * (0..n)
+                    .map(|k| polygon[k].0.perp_dot(polygon[(k + 1) % n].0))
+                    .sum::<f64>();
+            corners.extend(polygon.iter().map(|&(_, i)| i));
         }
         facets.push(Facet {
             normal,
             offset,
             area,
-            edges: (start, edges.len() as u32),
+            corners: (start, corners.len() as u32),
         });
     }
     Ok(HullFacets {
         vertices,
         facets,
-        edges,
+        corners,
         diagonal,
     })
+}
+
+/// parry's quickhull, run on the points each moved by a tiny pseudo-random offset and
+/// answered with the original points (see [`JOGGLE_REL`]).
+fn joggled_hull(points: &[DVec3]) -> Result<(Vec<DVec3>, Vec<[u32; 3]>), PoseError> {
+    let (lo, hi) = points
+        .iter()
+        .fold((DVec3::INFINITY, DVec3::NEG_INFINITY), |(lo, hi), v| {
+            (lo.min(*v), hi.max(*v))
+        });
+    let step = JOGGLE_REL * (hi - lo).length();
+    let moved: Vec<DVec3> = points
+        .iter()
+        .enumerate()
+        .map(|(i, &p)| p + step * jitter(i as u64))
+        .collect();
+    let (hull, tris) = try_convex_hull(&moved)?;
+    // parry returns copies of the points it used, reordered: find each one's original
+    // through a hash table of the moved points (open addressing, linear probing).
+    let same =
+        |a: DVec3, b: DVec3| a.to_array().map(f64::to_bits) == b.to_array().map(f64::to_bits);
+    let bits = (2 * moved.len()).next_power_of_two().trailing_zeros();
+    let slot = |p: DVec3| {
+        let [x, y, z] = p.to_array().map(f64::to_bits);
+        let h = (x ^ y.rotate_left(21) ^ z.rotate_left(42)).wrapping_mul(0x9e37_79b9_7f4a_7c15);
+        (h >> (64 - bits)) as usize
+    };
+    let mask = (1usize << bits) - 1;
+    let mut table = vec![NONE; 1 << bits];
+    for (i, &p) in moved.iter().enumerate() {
+        let mut s = slot(p);
+        while table[s] != NONE {
+            s = (s + 1) & mask;
+        }
+        table[s] = i as u32;
+    }
+    let vertices = hull
+        .iter()
+        .map(|&p| {
+            let mut s = slot(p);
+            loop {
+                match table[s] {
+                    NONE => {
+                        return Err(PoseError::Hull(ConvexHullError::InternalError(
+                            "a hull vertex is none of the points",
+                        )));
+                    }
+                    i if same(moved[i as usize], p) => return Ok(points[i as usize]),
+                    _ => s = (s + 1) & mask,
+                }
+            }
+        })
+        .collect::<Result<_, _>>()?;
+    Ok((vertices, tris))
+}
+
+/// A deterministic pseudo-random point of the cube [−1, 1]³ for each `i`: one SplitMix64
+/// output, 21 bits per coordinate.
+fn jitter(i: u64) -> DVec3 {
+    let mut z = i.wrapping_add(1).wrapping_mul(0x9e37_79b9_7f4a_7c15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+    z ^= z >> 31;
+    let unit = |bits: u64| (bits & 0x1f_ffff) as f64 * (2.0 / (1u64 << 21) as f64) - 1.0;
+    DVec3::new(unit(z), unit(z >> 21), unit(z >> 42))
 }
 
 /// For each triangle and each edge `k` (corner k → k+1), the triangle across it, or
 /// `NONE` when the edge is not shared by exactly two triangles running opposite ways.
 fn adjacency(tris: &[[u32; 3]]) -> Vec<[u32; 3]> {
-    // Key each directed edge by its undirected pair, then sort: partners become neighbours.
-    let mut keys: Vec<(u64, u32)> = Vec::with_capacity(tris.len() * 3);
+    // A hash table of undirected edges (open addressing, linear probing), each with the
+    // directed edges (`3 · triangle + k`) seen on it: two, or `MANY` for more.
+    const MANY: u32 = NONE - 1;
+    let bits = (3 * tris.len()).next_power_of_two().trailing_zeros().max(1);
+    let mask = (1usize << bits) - 1;
+    let mut table: Vec<(u64, u32, u32)> = vec![(u64::MAX, NONE, NONE); 1 << bits];
     for (t, tri) in tris.iter().enumerate() {
         for k in 0..3 {
             let (a, b) = (tri[k], tri[(k + 1) % 3]);
             let key = ((a.min(b) as u64) << 32) | a.max(b) as u64;
-            keys.push((key, (t as u32) * 3 + k as u32));
-        }
-    }
-    keys.sort_unstable();
-    let mut adj = vec![[NONE; 3]; tris.len()];
-    let mut i = 0;
-    while i < keys.len() {
-        let mut j = i + 1;
-        while j < keys.len() && keys[j].0 == keys[i].0 {
-            j += 1;
-        }
-        if j - i == 2 {
-            let (e1, e2) = (keys[i].1, keys[i + 1].1);
-            let (t1, k1) = ((e1 / 3) as usize, (e1 % 3) as usize);
-            let (t2, k2) = ((e2 / 3) as usize, (e2 % 3) as usize);
-            // Opposite directions only: the same direction means a flipped triangle.
-            if tris[t1][k1] == tris[t2][(k2 + 1) % 3] {
-                adj[t1][k1] = t2 as u32;
-                adj[t2][k2] = t1 as u32;
+            let mut s = (key.wrapping_mul(0x9e37_79b9_7f4a_7c15) >> (64 - bits)) as usize;
+            let e = (t as u32) * 3 + k as u32;
+            loop {
+                let entry = &mut table[s];
+                if entry.0 == u64::MAX {
+                    *entry = (key, e, NONE);
+                    break;
+                }
+                if entry.0 == key {
+                    entry.2 = if entry.2 == NONE { e } else { MANY };
+                    break;
+                }
+                s = (s + 1) & mask;
             }
         }
-        i = j;
+    }
+    let mut adj = vec![[NONE; 3]; tris.len()];
+    for &(_, e1, e2) in &table {
+        if e2 == NONE || e2 == MANY {
+            continue;
+        }
+        let (t1, k1) = ((e1 / 3) as usize, (e1 % 3) as usize);
+        let (t2, k2) = ((e2 / 3) as usize, (e2 % 3) as usize);
+        // Opposite directions only: the same direction means a flipped triangle.
+        if tris[t1][k1] == tris[t2][(k2 + 1) % 3] {
+            adj[t1][k1] = t2 as u32;
+            adj[t2][k2] = t1 as u32;
+        }
     }
     adj
+}
+
+/// Convex hull of `items` placed at `pos`, counter-clockwise, without collinear points
+/// (Andrew's monotone chain; sorts `items`).
+fn convex_hull_2d<T: Copy>(items: &mut [T], pos: impl Fn(&T) -> DVec2) -> Vec<T> {
+    items.sort_unstable_by(|a, b| {
+        let (a, b) = (pos(a), pos(b));
+        a.x.total_cmp(&b.x).then(a.y.total_cmp(&b.y))
+    });
+    let chain = |h: &mut Vec<T>, q: T| {
+        let p = pos(&q);
+        while h.len() >= 2 {
+            let (a, b) = (pos(&h[h.len() - 2]), pos(&h[h.len() - 1]));
+            if (b - a).perp_dot(p - a) > 0.0 {
+                break;
+            }
+            h.pop();
+        }
+        h.push(q);
+    };
+    let mut lower = Vec::new();
+    for &q in items.iter() {
+        chain(&mut lower, q);
+    }
+    let mut upper = Vec::new();
+    for &q in items.iter().rev() {
+        chain(&mut upper, q);
+    }
+    lower.pop();
+    upper.pop();
+    lower.extend(upper);
+    lower
 }
 
 /// True when `p` lies inside the convex hull of `points` by more than `margin`.
@@ -253,22 +417,7 @@ pub(crate) fn planar_hull_contains(points: &mut [DVec2], p: DVec2, margin: f64) 
     if points.len() < 3 {
         return false;
     }
-    points.sort_unstable_by(|a, b| a.x.total_cmp(&b.x).then(a.y.total_cmp(&b.y)));
-    let chain = |pts: &mut dyn Iterator<Item = DVec2>| {
-        let mut h: Vec<DVec2> = Vec::new();
-        for q in pts {
-            while h.len() >= 2
-                && (h[h.len() - 1] - h[h.len() - 2]).perp_dot(q - h[h.len() - 2]) <= 0.0
-            {
-                h.pop();
-            }
-            h.push(q);
-        }
-        h.pop();
-        h
-    };
-    let mut hull = chain(&mut points.iter().copied());
-    hull.extend(chain(&mut points.iter().rev().copied()));
+    let hull = convex_hull_2d(points, |&q| q);
     if hull.len() < 3 {
         return false;
     }

@@ -3,6 +3,7 @@
 //!
 //! Knows nothing of the search.
 
+mod fit;
 mod hull;
 mod overhang;
 mod pose;

@@ -20,6 +20,7 @@ use std::cmp::Ordering;
 use glam::{DMat3, DQuat, DVec2, DVec3};
 use parry3d_f64::transformation::ConvexHullError;
 
+use super::fit::{Fit, fit, yaw_rotation};
 use super::hull::{HullFacets, hull_facets, planar_hull_contains};
 use super::overhang::{Overhang, OverhangEvaluator, OverhangOptions, lowest};
 use crate::mesh::Mesh;
@@ -59,6 +60,9 @@ pub struct PoseOptions {
     pub tie_tolerance_mm2: f64,
     /// Which poses are allowed.
     pub mode: PoseMode,
+    /// The printer's build volume (x, y, z in mm); `None` for no limit. In stable mode
+    /// only poses in which the piece fits count, turned about +Z as needed.
+    pub build_volume: Option<DVec3>,
 }
 
 impl Default for PoseOptions {
@@ -67,6 +71,7 @@ impl Default for PoseOptions {
             overhang: OverhangOptions::default(),
             tie_tolerance_mm2: 1.0,
             mode: PoseMode::Stable,
+            build_volume: None,
         }
     }
 }
@@ -84,6 +89,12 @@ impl PoseOptions {
         self
     }
 
+    /// Returns these options with a build volume to fit (mm), or none.
+    pub fn with_build_volume(mut self, build_volume: Option<DVec3>) -> Self {
+        self.build_volume = build_volume;
+        self
+    }
+
     /// Returns these options with another tie tolerance (mm²).
     pub fn with_tie_tolerance_mm2(mut self, mm2: f64) -> Self {
         self.tie_tolerance_mm2 = mm2;
@@ -96,7 +107,8 @@ impl PoseOptions {
 pub struct Pose {
     /// Build direction, in the mesh's own frame (unit).
     pub up: DVec3,
-    /// Proper rotation taking `up` to +Z (the smallest such rotation).
+    /// Proper rotation taking `up` to +Z, turned about +Z so the piece fits the build
+    /// volume when one is set (otherwise the smallest such rotation).
     pub rotation: DMat3,
     /// Overhang area in this pose (mm²).
     pub overhang_mm2: f64,
@@ -105,6 +117,9 @@ pub struct Pose {
     /// The centre of mass lies strictly over the contact polygon (in
     /// [`PoseMode::Unconstrained`]: over the hull of the vertices within the bed tolerance).
     pub stable: bool,
+    /// How far the piece overshoots the build volume in this pose, as
+    /// `max(w/X, d/Y, h/Z) − 1`; 0 when it fits or no build volume is set.
+    pub oversize: f64,
 }
 
 /// Why no pose could be found: the input is not a solid.
@@ -150,6 +165,7 @@ pub fn best_pose(mesh: &Mesh, opts: &PoseOptions) -> Result<Pose, PoseError> {
         com,
         tie: opts.tie_tolerance_mm2.max(0.0),
         bed_tolerance: opts.overhang.bed_tolerance_mm,
+        build: opts.build_volume,
     };
     Ok(match opts.mode {
         PoseMode::Stable => search.stable(),
@@ -176,8 +192,25 @@ pub fn place_on_bed(mesh: &Mesh, pose: &Pose) -> (DMat3, DVec3) {
 }
 
 /// The smallest proper rotation taking unit `up` to +Z.
+///
+/// The half-way quaternion (up × Z, 1 + up · Z), normalised, as in glam's
+/// `from_rotation_arc`, but without its shortcut to the identity once `up · Z` rounds to 1
+/// (`up` within 2e-8 rad of +Z is then left where it is), and with 1 + z computed
+/// without cancellation next to −Z.
 fn rotation_to_z(up: DVec3) -> DMat3 {
-    DMat3::from_quat(DQuat::from_rotation_arc(up, DVec3::Z))
+    let DVec3 { x, y, z } = up;
+    let w = if z >= 0.0 {
+        1.0 + z
+    } else {
+        (x * x + y * y) / (1.0 - z)
+    };
+    let q = DQuat::from_xyzw(y, -x, 0.0, w);
+    if q.length_squared() > 0.0 {
+        DMat3::from_quat(q.normalize())
+    } else {
+        // Exactly −Z: any half turn about a horizontal axis.
+        DMat3::from_rotation_x(std::f64::consts::PI)
+    }
 }
 
 /// Centre of mass of the solid; for a mesh enclosing no volume (open or flat), the
@@ -206,6 +239,8 @@ struct Candidate {
     /// Area of the contact polygon: the last tie-break, so that a pose on a big facet
     /// beats one on a sliver when neither touches the bed with a face.
     polygon_mm2: f64,
+    /// How the piece fits the build volume this way up, once that has been worked out.
+    fit: Option<Fit>,
 }
 
 struct Search<'a> {
@@ -214,6 +249,7 @@ struct Search<'a> {
     com: DVec3,
     tie: f64,
     bed_tolerance: f64,
+    build: Option<DVec3>,
 }
 
 impl Search<'_> {
@@ -224,11 +260,19 @@ impl Search<'_> {
         // early bound lets the evaluator give up on the rest sooner.
         let mut best = f64::INFINITY;
         let mut kept: Vec<Candidate> = Vec::new();
+        let mut least_oversized: Option<(usize, Fit)> = None;
         for (f, facet) in hull.facets.iter().enumerate() {
             if hull.support_margin(f, self.com) <= margin {
                 continue;
             }
             let up = -facet.normal;
+            let fit = self.fit(up);
+            if let Some(fit) = fit.filter(|fit| fit.excess > 0.0) {
+                if least_oversized.is_none_or(|(_, least)| fit.excess < least.excess) {
+                    least_oversized = Some((f, fit));
+                }
+                continue;
+            }
             if let Some(result) = self
                 .eval
                 .evaluate_bounded(up, -facet.offset, best + self.tie)
@@ -238,10 +282,25 @@ impl Search<'_> {
                     up,
                     result,
                     polygon_mm2: facet.area,
+                    fit,
                 });
             }
         }
         if let Some(c) = choose(&kept, self.tie) {
+            return self.pose(c, true);
+        }
+        // Stable poses exist but none fits: the one that overshoots least, so the
+        // caller can tell how far from fitting the piece is.
+        if let Some((f, fit)) = least_oversized {
+            let facet = &hull.facets[f];
+            let up = -facet.normal;
+            let result = self.eval.evaluate_with_floor(up, -facet.offset);
+            let c = Candidate {
+                up,
+                result,
+                polygon_mm2: facet.area,
+                fit: Some(fit),
+            };
             return self.pose(c, true);
         }
         let fallback = (0..hull.facets.len()).min_by(|&a, &b| {
@@ -261,6 +320,7 @@ impl Search<'_> {
                 up,
                 result,
                 polygon_mm2: facet.area,
+                fit: None,
             },
             false,
         )
@@ -277,6 +337,7 @@ impl Search<'_> {
                     up,
                     result,
                     polygon_mm2: 0.0,
+                    fit: None,
                 });
             }
         };
@@ -355,6 +416,7 @@ impl Search<'_> {
             up,
             result: self.eval.evaluate_with_floor(up, floor),
             polygon_mm2,
+            fit: None,
         }
     }
 
@@ -373,13 +435,28 @@ impl Search<'_> {
         planar_hull_contains(&mut feet, c, STABILITY_MARGIN_REL * self.hull.diagonal)
     }
 
+    /// How the piece fits the build volume with `up` as the build direction; `None`
+    /// when there is no limit or the piece is smaller than the volume's smallest side
+    /// (then it fits every way up, unturned).
+    fn fit(&self, up: DVec3) -> Option<Fit> {
+        let build = self
+            .build
+            .filter(|b| self.hull.diagonal > b.min_element())?;
+        let r = rotation_to_z(up);
+        let turned: Vec<DVec3> = self.hull.vertices.iter().map(|&p| r * p).collect();
+        Some(fit(&turned, build))
+    }
+
     fn pose(&self, c: Candidate, stable: bool) -> Pose {
+        let fit = c.fit.or_else(|| self.fit(c.up));
+        let yaw = fit.map_or(0.0, |f| f.yaw);
         Pose {
             up: c.up,
-            rotation: rotation_to_z(c.up),
+            rotation: yaw_rotation(yaw) * rotation_to_z(c.up),
             overhang_mm2: c.result.overhang_mm2,
             contact_area_mm2: c.result.bed_mm2,
             stable,
+            oversize: fit.map_or(0.0, |f| f.excess.max(0.0)),
         }
     }
 }

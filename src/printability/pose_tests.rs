@@ -65,6 +65,12 @@ fn hemisphere(r: f64, rings: usize, segments: usize) -> Mesh {
     Mesh::new(v, f).unwrap()
 }
 
+/// The shared icosphere (r 20, centre (0, 0, 20)), read once.
+fn sphere() -> &'static Mesh {
+    static SPHERE: std::sync::OnceLock<Mesh> = std::sync::OnceLock::new();
+    SPHERE.get_or_init(|| synthetic("sphere"))
+}
+
 fn rotated(mesh: &Mesh, rot: DMat3) -> Mesh {
     let mut m = mesh.clone();
     m.transform(rot, DVec3::ZERO);
@@ -109,6 +115,22 @@ fn parallel(a: DVec3, b: DVec3) -> bool {
 fn hemisphere_volume_is_positive() {
     // Guards the test shape itself: the winding must be outward.
     assert!(hemisphere(20.0, 16, 64).signed_volume() > 0.0);
+}
+
+#[test]
+fn rotation_to_z_is_exact_next_to_the_poles() {
+    // glam's from_rotation_arc returns the identity once up · Z rounds to 1, i.e. for up
+    // within 2e-8 rad of +Z (a facet normal a rounding error off an axis).
+    for tilt in [0.0, 1e-12, 5e-10, 1e-8, 1e-4, 0.5] {
+        for pole in [1.0, -1.0] {
+            let up = DVec3::new(tilt, -0.5 * tilt, pole).normalize();
+            let r = rotation_to_z(up);
+            assert!((r * up - DVec3::Z).length() < 1e-15, "{up}: {}", r * up);
+            assert!((r.determinant() - 1.0).abs() < 1e-12);
+            assert!((r.transpose() * r).abs_diff_eq(DMat3::IDENTITY, 1e-12));
+        }
+    }
+    assert_eq!(rotation_to_z(DVec3::Z), DMat3::IDENTITY);
 }
 
 #[test]
@@ -268,7 +290,7 @@ fn degenerate_meshes_are_errors() {
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig::with_cases(32))]
+    #![proptest_config(ProptestConfig::with_cases(3000))]
 
     #[test]
     fn hemisphere_finds_its_cap_in_any_orientation(
@@ -283,6 +305,66 @@ proptest! {
         prop_assert!(p.overhang_mm2 == 0.0, "{p:?}");
         prop_assert!((p.up - rot * DVec3::Z).length() < 1e-9, "{p:?}");
         prop_assert!(p.stable);
+    }
+
+    #[test]
+    fn cut_faces_come_out_whole(n in prop::array::uniform3(-1.0f64..1.0)) {
+        // A cut face is exactly planar and full of collinear points (where the plane
+        // crosses edges), the inputs parry's quickhull triangulates worst: a box's cut face
+        // used to split into two facets, a hemisphere's to come back dented to an inner
+        // point, or with hull vertices 13 mm in front of a facet.
+        let n = DVec3::from(n);
+        prop_assume!(n.length() > 1e-3);
+        let shapes = [
+            ("box", cuboid(DVec3::ZERO, DVec3::new(10.0, 20.0, 30.0))),
+            ("hemisphere", hemisphere(20.0, 12, 48)),
+            ("sphere", sphere().clone()),
+        ];
+        for (name, mesh) in shapes {
+            let plane = crate::mesh::Plane::new(mesh.aabb().unwrap().center(), n).unwrap();
+            let snap = crate::mesh::snap_tolerance(&mesh);
+            let crate::mesh::Split::Both { negative, positive } =
+                crate::mesh::split(&mesh, &plane, 0, snap).unwrap()
+            else {
+                panic!("{name}: a plane through the centre must cut it");
+            };
+            for (half, out) in [(negative, plane.normal), (positive, -plane.normal)] {
+                let cap: f64 = (0..half.face_count())
+                    .filter(|&f| half.origins()[f] == crate::mesh::FaceOrigin::Cap(0))
+                    .map(|f| 0.5 * half.face_cross(f).length())
+                    .sum();
+                let hull = hull_facets(half.vertices()).unwrap();
+                let tol = crate::printability::hull::PLANE_TOL_REL * hull.diagonal;
+                for facet in &hull.facets {
+                    let front = half
+                        .vertices()
+                        .iter()
+                        .map(|v| facet.normal.dot(*v) - facet.offset)
+                        .fold(f64::NEG_INFINITY, f64::max);
+                    prop_assert!(front <= tol, "{name}: a vertex {front} in front of {facet:?}");
+                }
+                let faces: Vec<f64> = hull
+                    .facets
+                    .iter()
+                    .filter(|f| f.normal.dot(out) > 1.0 - 1e-9)
+                    .map(|f| f.area)
+                    .collect();
+                // A corner in line with its neighbours to within the tolerance may be left
+                // out of the polygon: at most a strip `tol` wide along its perimeter (< π·diagonal).
+                prop_assert!(
+                    faces.len() == 1 && (faces[0] - cap).abs() <= tol * 4.0 * hull.diagonal,
+                    "{name}: cut face of {cap} mm² came out as {faces:?}"
+                );
+                let p = stable(&half);
+                assert_pose_consistent(&p);
+                prop_assert!(p.stable, "{name}: {p:?}");
+                if name == "sphere" {
+                    // Both halves of a sphere rest on the cut without overhang.
+                    prop_assert!(p.overhang_mm2 == 0.0, "{p:?}");
+                    prop_assert!((p.up + out).length() < 1e-9, "{p:?} vs {out}");
+                }
+            }
+        }
     }
 
     #[test]
@@ -324,10 +406,65 @@ fn no_stable_facet_falls_back_to_the_nearest_plane() {
         com: DVec3::splat(50.0),
         tie: 1.0,
         bed_tolerance: 0.2,
+        build: None,
     };
     let p = search.stable();
     assert_pose_consistent(&p);
     assert!(!p.stable);
     // The +X, +Y and +Z faces are the nearest planes (40 mm); it rests on one of them.
     assert!([DVec3::X, DVec3::Y, DVec3::Z].contains(&-p.up), "{p:?}");
+}
+
+fn fitting(mesh: &Mesh, build: DVec3) -> Pose {
+    best_pose(mesh, &PoseOptions::default().with_build_volume(Some(build))).unwrap()
+}
+
+/// Extents of `mesh` placed on the bed in `pose`.
+fn placed_size(mesh: &Mesh, pose: &Pose) -> DVec3 {
+    let (r, t) = place_on_bed(mesh, pose);
+    let mut m = mesh.clone();
+    m.transform(r, t);
+    m.aabb().unwrap().size()
+}
+
+#[test]
+fn a_bar_longer_than_the_bed_is_turned_diagonally() {
+    // 300 × 10 × 10 mm fits a 250 × 210 bed only turned by about 40°.
+    let bar = cuboid(DVec3::ZERO, DVec3::new(300.0, 10.0, 10.0));
+    let build = DVec3::new(250.0, 210.0, 210.0);
+    let p = fitting(&bar, build);
+    assert_eq!(p.oversize, 0.0);
+    assert_eq!(p.overhang_mm2, 0.0);
+    let size = placed_size(&bar, &p);
+    assert!(
+        size.x <= build.x + 1e-9 && size.y <= build.y + 1e-9 && size.z <= build.z + 1e-9,
+        "{size}"
+    );
+    assert!((p.rotation.determinant() - 1.0).abs() < 1e-12);
+    assert!((p.rotation * p.up - DVec3::Z).length() < 1e-12);
+}
+
+#[test]
+fn a_column_too_tall_to_stand_is_laid_down() {
+    // Standing (the best pose without a limit ties with lying; both have no overhang)
+    // it is 300 mm tall: too tall for 210.
+    let column = cuboid(DVec3::ZERO, DVec3::new(20.0, 30.0, 300.0));
+    let p = fitting(&column, DVec3::new(250.0, 210.0, 210.0));
+    assert_eq!(p.oversize, 0.0);
+    assert!(p.up.z.abs() < 1e-12, "still standing: {:?}", p.up);
+    assert!(placed_size(&column, &p).z <= 210.0 + 1e-9);
+}
+
+#[test]
+fn a_piece_that_fits_no_way_reports_how_far_off_it_is() {
+    let slab = cuboid(DVec3::ZERO, DVec3::new(400.0, 400.0, 10.0));
+    let p = fitting(&slab, DVec3::new(250.0, 210.0, 210.0));
+    // Flat on the bed its footprint is 400 × 400 against 250 × 210: 400/210 − 1.
+    assert!(
+        (p.oversize - (400.0 / 210.0 - 1.0)).abs() < 1e-6,
+        "{}",
+        p.oversize
+    );
+    // Without a limit nothing is oversize.
+    assert_eq!(stable(&slab).oversize, 0.0);
 }
