@@ -10,5 +10,8 @@
 //!
 //! [`mesh`] owns geometry and topology; [`printability`] owns overhang and print poses.
 
+pub mod decompose;
 pub mod mesh;
 pub mod printability;
+pub mod report;
+pub mod search;

@@ -1,0 +1,144 @@
+//! The BSP tree a genome decodes to, and applying it to a mesh.
+
+use crate::mesh::{Mesh, Plane, Split, SplitError, into_components, split};
+
+/// What applying a tree of cuts to a mesh gave.
+#[derive(Clone, Debug, Default)]
+pub struct Applied {
+    /// Every piece: each connected component of each leaf cell, leaves left to right.
+    pub pieces: Vec<Mesh>,
+    /// For each cut of the genome, whether it split material in its cell. Inert cuts
+    /// still shape the tree but are not counted.
+    pub effective: Vec<bool>,
+}
+
+impl Applied {
+    /// Number of cuts that split material.
+    pub fn cut_count(&self) -> usize {
+        self.effective.iter().filter(|&&e| e).count()
+    }
+}
+
+enum Node {
+    Leaf(Vec<Mesh>),
+    Inner {
+        plane: usize,
+        neg: usize,
+        pos: usize,
+    },
+}
+
+/// Inserts the planes in order into a BSP tree and cuts `mesh` by it.
+///
+/// Each plane after the first descends the tree by the side of its point against each
+/// node's plane (negative → left) and splits the leaf cell it lands in; cells are
+/// convex, so no mesh test is needed to place it. Cap faces of plane `i` are tagged
+/// `FaceOrigin::Cap(i)`. `snap` is the split's snapping distance.
+pub fn apply_cuts(mesh: &Mesh, planes: &[Plane], snap: f64) -> Result<Applied, SplitError> {
+    let mut nodes = vec![Node::Leaf(vec![mesh.clone()])];
+    let mut effective = Vec::with_capacity(planes.len());
+    for (i, plane) in planes.iter().enumerate() {
+        let mut at = 0;
+        while let Node::Inner { plane: p, neg, pos } = nodes[at] {
+            at = if planes[p].signed_distance(plane.point) < 0.0 {
+                neg
+            } else {
+                pos
+            };
+        }
+        let Node::Leaf(meshes) = std::mem::replace(&mut nodes[at], Node::Leaf(Vec::new())) else {
+            unreachable!("descent ends at a leaf");
+        };
+        let (mut negs, mut poss) = (Vec::new(), Vec::new());
+        let mut cut_material = false;
+        for m in meshes {
+            match split(&m, plane, i as u32, snap)? {
+                Split::Both { negative, positive } => {
+                    cut_material = true;
+                    negs.extend(into_components(negative));
+                    poss.extend(into_components(positive));
+                }
+                Split::Negative => negs.push(m),
+                Split::Positive => poss.push(m),
+            }
+        }
+        effective.push(cut_material);
+        let neg = nodes.len();
+        nodes.push(Node::Leaf(negs));
+        nodes.push(Node::Leaf(poss));
+        nodes[at] = Node::Inner {
+            plane: i,
+            neg,
+            pos: neg + 1,
+        };
+    }
+    // Leaves left to right, so piece numbers follow the tree and not the insertion order.
+    let mut pieces = Vec::new();
+    let mut stack = vec![0];
+    while let Some(n) = stack.pop() {
+        match std::mem::replace(&mut nodes[n], Node::Leaf(Vec::new())) {
+            Node::Leaf(meshes) => pieces.extend(meshes),
+            Node::Inner { neg, pos, .. } => {
+                stack.push(pos);
+                stack.push(neg);
+            }
+        }
+    }
+    Ok(Applied { pieces, effective })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::mesh::{FaceOrigin, check_closed};
+    use glam::DVec3;
+
+    fn cube() -> Mesh {
+        crate::mesh::cuboid(DVec3::ZERO, DVec3::ONE)
+    }
+
+    fn plane(p: [f64; 3], n: [f64; 3]) -> Plane {
+        Plane::new(DVec3::from(p), DVec3::from(n)).unwrap()
+    }
+
+    #[test]
+    fn second_cut_splits_only_the_cell_its_point_is_in() {
+        // x = 0.5, then y = 0.5 with its point in the x > 0.5 cell: three pieces.
+        let planes = [
+            plane([0.5, 0.5, 0.5], [1., 0., 0.]),
+            plane([0.8, 0.5, 0.5], [0., 1., 0.]),
+        ];
+        let a = apply_cuts(&cube(), &planes, 1e-9).unwrap();
+        assert_eq!(a.pieces.len(), 3);
+        assert_eq!(a.effective, vec![true, true]);
+        let vols: Vec<f64> = a.pieces.iter().map(|m| m.signed_volume()).collect();
+        assert!((vols[0] - 0.5).abs() < 1e-12 && (vols[1] - 0.25).abs() < 1e-12);
+        for p in &a.pieces {
+            check_closed(p).unwrap();
+        }
+        // The second cut's caps are on the right-hand pieces only.
+        assert!(!a.pieces[0].origins().contains(&FaceOrigin::Cap(1)));
+        assert!(a.pieces[1].origins().contains(&FaceOrigin::Cap(1)));
+    }
+
+    #[test]
+    fn a_cut_outside_the_material_of_its_cell_is_inert() {
+        // The second plane's point lies in the x > 0.5 cell, but the plane z = 2 misses
+        // the material there.
+        let planes = [
+            plane([0.5, 0.5, 0.5], [1., 0., 0.]),
+            plane([0.7, 0.5, 2.0], [0., 0., 1.]),
+        ];
+        let a = apply_cuts(&cube(), &planes, 1e-9).unwrap();
+        assert_eq!(a.effective, vec![true, false]);
+        assert_eq!(a.cut_count(), 1);
+        assert_eq!(a.pieces.len(), 2);
+    }
+
+    #[test]
+    fn no_cuts_leave_the_mesh_whole() {
+        let a = apply_cuts(&cube(), &[], 1e-9).unwrap();
+        assert_eq!(a.pieces.len(), 1);
+        assert_eq!(a.cut_count(), 0);
+    }
+}

@@ -1,0 +1,96 @@
+//! Cut genes → cutting planes in the model's frame.
+
+use glam::DVec3;
+
+use crate::mesh::{Aabb, Plane};
+
+/// Genes of one cut, all in [0, 1]: the point as fractions of the model's bounding box
+/// (x, y, z), then the two angles `a`, `b` of the normal.
+pub type Cut = [f64; 5];
+
+/// A decomposition's genome: its cuts in insertion order (order shapes the BSP tree).
+pub type CutGenome = Vec<Cut>;
+
+/// The plane a cut's genes describe: the point scaled into `bbox`, the normal
+/// `R_y(b·π) R_x(a·π) ẑ`, which reaches every direction up to sign.
+pub fn cut_plane(cut: &Cut, bbox: &Aabb) -> Plane {
+    let g = cut.map(|x| {
+        if x.is_finite() {
+            x.clamp(0.0, 1.0)
+        } else {
+            0.5
+        }
+    });
+    let point = bbox.min + bbox.size() * DVec3::new(g[0], g[1], g[2]);
+    Plane {
+        point,
+        normal: cut_normal(g[3], g[4]),
+    }
+}
+
+/// `R_y(b·π) R_x(a·π) ẑ`: a unit vector for any genes.
+pub fn cut_normal(a: f64, b: f64) -> DVec3 {
+    let (sa, ca) = (a * std::f64::consts::PI).sin_cos();
+    let (sb, cb) = (b * std::f64::consts::PI).sin_cos();
+    DVec3::new(sb * ca, -sa, cb * ca)
+}
+
+/// The genes that put a cut through `point` with (up to sign) the direction `normal`:
+/// the inverse of [`cut_plane`], used to seed searches and to store given planes.
+pub fn cut_genes(point: DVec3, normal: DVec3, bbox: &Aabb) -> Cut {
+    let n = normal.normalize_or(DVec3::Z);
+    // −sin(a·π) ≤ 0 for genes in [0, 1], so only normals with y ≤ 0 are reachable;
+    // the sign does not matter to a cut.
+    let n = if n.y > 0.0 { -n } else { n };
+    let pi = std::f64::consts::PI;
+    let mut a = (-n.y).clamp(-1.0, 1.0).asin() / pi;
+    let mut b = n.x.atan2(n.z);
+    if b < 0.0 {
+        // b·π must lie in [0, π]: turn by π and flip cos(a·π) to compensate.
+        b += pi;
+        a = 1.0 - a;
+    }
+    let b = (b / pi).clamp(0.0, 1.0);
+    let size = bbox.size().max(DVec3::splat(f64::MIN_POSITIVE));
+    let f = ((point - bbox.min) / size).clamp(DVec3::ZERO, DVec3::ONE);
+    [f.x, f.y, f.z, a, b]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    #[test]
+    fn zero_angles_give_plus_z() {
+        assert!((cut_normal(0.0, 0.0) - DVec3::Z).length() < 1e-15);
+        assert!((cut_normal(0.0, 0.5) - DVec3::X).length() < 1e-15);
+        assert!((cut_normal(0.5, 0.0) + DVec3::Y).length() < 1e-15);
+    }
+
+    proptest! {
+        #[test]
+        fn genes_round_trip_to_the_same_plane(
+            x in 0.0..1.0f64, y in 0.0..1.0f64, z in 0.0..1.0f64,
+            nx in -1.0..1.0f64, ny in -1.0..1.0f64, nz in -1.0..1.0f64,
+        ) {
+            let n = DVec3::new(nx, ny, nz);
+            prop_assume!(n.length() > 1e-3);
+            let bbox = Aabb { min: DVec3::new(-5.0, 2.0, 0.0), max: DVec3::new(5.0, 4.0, 9.0) };
+            let p = bbox.min + bbox.size() * DVec3::new(x, y, z);
+            let genes = cut_genes(p, n, &bbox);
+            prop_assert!(genes.iter().all(|g| (0.0..=1.0).contains(g)));
+            let plane = cut_plane(&genes, &bbox);
+            prop_assert!((plane.point - p).length() < 1e-9);
+            prop_assert!(plane.normal.cross(n.normalize()).length() < 1e-9);
+        }
+
+        #[test]
+        fn any_genes_give_a_unit_normal_inside_the_box(g in proptest::array::uniform5(-0.5..1.5f64)) {
+            let bbox = Aabb { min: DVec3::ZERO, max: DVec3::ONE };
+            let plane = cut_plane(&g, &bbox);
+            prop_assert!((plane.normal.length() - 1.0).abs() < 1e-12);
+            prop_assert!(plane.point.cmpge(DVec3::ZERO).all() && plane.point.cmple(DVec3::ONE).all());
+        }
+    }
+}

@@ -1,0 +1,232 @@
+//! The objective: how much overhang a decomposition leaves, with how many cuts, and
+//! whether its pieces are printable at all (big enough, fitting the printer).
+
+use crate::mesh::{Aabb, Mesh, snap_tolerance};
+use crate::printability::{Pose, PoseOptions, best_pose};
+
+use super::bsp::{Applied, apply_cuts};
+use super::fitness::Fitness;
+use super::genome::{Cut, cut_plane};
+
+/// Violation charged for a genome whose cuts could not be applied (a cap that would not
+/// close): far worse than any piece-size or build-volume shortfall.
+const BROKEN_CUT_VIOLATION: f64 = 1e3;
+/// Violation charged per piece that has no pose at all (flat or degenerate).
+const NO_POSE_VIOLATION: f64 = 1.0;
+
+/// Settings of the objective.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct ObjectiveConfig {
+    /// How a piece is posed: overhang rule, tie tolerance, build volume.
+    pub pose: PoseOptions,
+    /// Smallest piece allowed, as a fraction of the model's volume (no crumbs).
+    pub min_piece_fraction: f64,
+}
+
+impl Default for ObjectiveConfig {
+    fn default() -> Self {
+        ObjectiveConfig {
+            pose: PoseOptions::default(),
+            min_piece_fraction: 0.02,
+        }
+    }
+}
+
+/// One piece of an evaluated decomposition.
+#[derive(Clone, Debug)]
+pub struct ScoredPiece {
+    /// The piece, in the model's frame.
+    pub mesh: Mesh,
+    /// Its volume (mm³).
+    pub volume_mm3: f64,
+    /// Its chosen pose, or `None` if it has none (a flat sliver).
+    pub pose: Option<Pose>,
+}
+
+/// A decomposition with everything the score was made of.
+#[derive(Clone, Debug)]
+pub struct Scored {
+    /// The score.
+    pub fitness: Fitness,
+    /// Which genome cuts split material.
+    pub effective: Vec<bool>,
+    /// The pieces, leaves of the BSP tree left to right.
+    pub pieces: Vec<ScoredPiece>,
+}
+
+/// Scores genomes against one mesh.
+///
+/// Genes are decoded against `frame`, the full model's bounding box, so the same genome
+/// means the same planes on the simplified mesh the search sees and on the full mesh
+/// the pieces are cut from.
+#[derive(Clone, Debug)]
+pub struct Objective {
+    mesh: Mesh,
+    frame: Aabb,
+    snap: f64,
+    min_piece_mm3: f64,
+    config: ObjectiveConfig,
+}
+
+impl Objective {
+    /// An objective on `mesh` (closed, outward), decoding genes in `frame`; the minimum
+    /// piece volume is a fraction of `model_volume_mm3`.
+    pub fn new(mesh: Mesh, frame: Aabb, model_volume_mm3: f64, config: ObjectiveConfig) -> Self {
+        let snap = snap_tolerance(&mesh);
+        Objective {
+            mesh,
+            frame,
+            snap,
+            min_piece_mm3: config.min_piece_fraction.max(0.0) * model_volume_mm3,
+            config,
+        }
+    }
+
+    /// The mesh scored.
+    pub fn mesh(&self) -> &Mesh {
+        &self.mesh
+    }
+
+    /// The settings.
+    pub fn config(&self) -> &ObjectiveConfig {
+        &self.config
+    }
+
+    /// The score of `genome` (hot path: used thousands of times per search).
+    pub fn evaluate(&self, genome: &[Cut]) -> Fitness {
+        self.score(genome).fitness
+    }
+
+    /// The score of `genome` with its pieces and their poses.
+    pub fn score(&self, genome: &[Cut]) -> Scored {
+        let planes: Vec<_> = genome.iter().map(|c| cut_plane(c, &self.frame)).collect();
+        let Applied { pieces, effective } = match apply_cuts(&self.mesh, &planes, self.snap) {
+            Ok(a) => a,
+            Err(_) => {
+                return Scored {
+                    fitness: Fitness {
+                        overhang_mm2: f64::INFINITY,
+                        cuts: genome.len() as u32,
+                        violation: BROKEN_CUT_VIOLATION,
+                    },
+                    effective: vec![true; genome.len()],
+                    pieces: Vec::new(),
+                };
+            }
+        };
+        let mut overhang = 0.0;
+        let mut violation = 0.0;
+        let pieces: Vec<ScoredPiece> = pieces
+            .into_iter()
+            .map(|mesh| {
+                let volume_mm3 = mesh.signed_volume();
+                if volume_mm3 < self.min_piece_mm3 {
+                    // In (0, 1] per piece: how much of the minimum is missing.
+                    violation += (self.min_piece_mm3 - volume_mm3.max(0.0)) / self.min_piece_mm3;
+                }
+                let pose = best_pose(&mesh, &self.config.pose).ok();
+                match &pose {
+                    Some(p) => {
+                        overhang += p.overhang_mm2;
+                        violation += p.oversize;
+                    }
+                    None => violation += NO_POSE_VIOLATION,
+                }
+                ScoredPiece {
+                    mesh,
+                    volume_mm3,
+                    pose,
+                }
+            })
+            .collect();
+        Scored {
+            fitness: Fitness {
+                overhang_mm2: overhang,
+                cuts: effective.iter().filter(|&&e| e).count() as u32,
+                violation,
+            },
+            effective,
+            pieces,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::mesh::{into_solid, read_stl};
+    use crate::search::genome::cut_genes;
+    use glam::DVec3;
+
+    fn synthetic(name: &str) -> Option<Mesh> {
+        let path = format!(
+            "{}/../shared/meshes/synthetic/{name}.stl",
+            env!("CARGO_MANIFEST_DIR")
+        );
+        let file = read_stl(path.as_ref()).ok()?;
+        into_solid(file.mesh).ok()
+    }
+
+    fn objective(mesh: &Mesh, config: ObjectiveConfig) -> Objective {
+        let frame = mesh.aabb().unwrap();
+        Objective::new(mesh.clone(), frame, mesh.signed_volume(), config)
+    }
+
+    #[test]
+    fn mushroom_cut_under_the_cap_scores_zero() {
+        let Some(m) = synthetic("mushroom") else {
+            return;
+        };
+        let obj = objective(&m, ObjectiveConfig::default());
+        let frame = m.aabb().unwrap();
+        let cut = cut_genes(DVec3::new(0.0, 0.0, 35.0), DVec3::Z, &frame);
+        let f = obj.evaluate(&[cut]);
+        assert_eq!(f.cuts, 1);
+        assert!(f.is_feasible());
+        assert!(f.overhang_mm2 < 1e-9, "{f:?}");
+        let uncut = obj.evaluate(&[]);
+        assert_eq!(uncut.cuts, 0);
+        assert!(uncut.overhang_mm2 > 300.0);
+    }
+
+    #[test]
+    fn a_crumb_is_infeasible() {
+        let Some(m) = synthetic("mushroom") else {
+            return;
+        };
+        let obj = objective(&m, ObjectiveConfig::default());
+        let frame = m.aabb().unwrap();
+        // Shaving 0.2 mm off the top of the dome leaves a crumb far below 2 %.
+        let cut = cut_genes(DVec3::new(0.0, 0.0, 49.8), DVec3::Z, &frame);
+        let f = obj.evaluate(&[cut]);
+        assert!(!f.is_feasible());
+        assert!(f.violation > 0.9 && f.violation <= 1.0, "{f:?}");
+    }
+
+    #[test]
+    fn a_cut_that_misses_is_not_counted() {
+        let Some(m) = synthetic("t_shape") else {
+            return;
+        };
+        let obj = objective(&m, ObjectiveConfig::default());
+        // Genes are clamped into the box, so a miss needs a plane that only grazes it:
+        // through a corner of the box, tilted away from the solid.
+        let frame = m.aabb().unwrap();
+        let cut = cut_genes(frame.min, DVec3::new(1.0, 1.0, 1.0), &frame);
+        let f = obj.evaluate(&[cut]);
+        assert_eq!(f.cuts, 0);
+        assert_eq!(f.overhang_mm2, obj.evaluate(&[]).overhang_mm2);
+    }
+
+    #[test]
+    fn pieces_too_big_for_the_printer_are_infeasible() {
+        let Some(m) = synthetic("t_shape") else {
+            return;
+        };
+        // A 60 mm wide part on a 30 × 30 × 30 printer.
+        let mut config = ObjectiveConfig::default();
+        config.pose.build_volume = Some(DVec3::splat(30.0));
+        let obj = objective(&m, config);
+        assert!(!obj.evaluate(&[]).is_feasible());
+    }
+}
