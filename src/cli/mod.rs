@@ -2,6 +2,7 @@
 
 mod bench;
 mod cut;
+mod decompose;
 mod inspect;
 mod orient;
 
@@ -30,6 +31,10 @@ enum Command {
     Orient(orient::OrientArgs),
     /// Cut the model with one plane and write every resulting piece.
     Cut(cut::CutArgs),
+    /// Find the cuts that leave the least overhang and write print-ready pieces.
+    Decompose(decompose::DecomposeArgs),
+    /// Cut a model by a given genome (or a stored solution) and write its pieces.
+    Apply(decompose::ApplyArgs),
     /// Measure the speed of the geometry core on one or more models.
     Bench(bench::BenchArgs),
 }
@@ -88,6 +93,8 @@ pub fn main() -> ExitCode {
         Command::Inspect(a) => inspect::run(a),
         Command::Orient(a) => orient::run(a),
         Command::Cut(a) => cut::run(a),
+        Command::Decompose(a) => decompose::run_decompose(a),
+        Command::Apply(a) => decompose::run_apply(a),
         Command::Bench(a) => bench::run(a),
     };
     match result {

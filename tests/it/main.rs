@@ -5,5 +5,7 @@ mod util;
 
 /// The `cleave` binary: inspect, orient, cut, exit codes, bad input.
 mod cli;
+/// Decomposition end to end: known answers, reassembly, determinism, build volume.
+mod decompose;
 /// Geometry invariants on the real meshes: cuts stay closed, volumes add up, known answers.
 mod geometry;

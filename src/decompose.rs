@@ -1,0 +1,312 @@
+//! The whole job on one model: simplify, search, choose, cut the full mesh, pose and
+//! place every piece. Files are written by [`crate::report`].
+
+use std::time::Instant;
+
+use glam::{DMat3, DMat4, DVec3};
+
+use crate::mesh::{FaceOrigin, Mesh, Plane, simplify};
+use crate::printability::{Pose, best_pose, place_on_bed};
+use crate::search::{
+    CutGenome, Objective, ObjectiveConfig, Outcome, Progress, SearchConfig, Solution, choose,
+    cut_plane, search,
+};
+
+/// Settings of a decomposition.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct DecomposeConfig {
+    /// The search.
+    pub search: SearchConfig,
+    /// The objective (pose rule, build volume, minimum piece).
+    pub objective: ObjectiveConfig,
+    /// Fraction of the vertices the search's mesh keeps (1 = search the input as given).
+    pub simplify: f64,
+    /// A solution with fewer cuts is chosen when its overhang is within this fraction of
+    /// the uncut model's best-pose overhang of the least on the front.
+    pub overhang_tolerance: f64,
+}
+
+impl Default for DecomposeConfig {
+    fn default() -> Self {
+        DecomposeConfig {
+            search: SearchConfig::default(),
+            objective: ObjectiveConfig::default(),
+            simplify: 0.1,
+            overhang_tolerance: 0.05,
+        }
+    }
+}
+
+/// One piece ready to print.
+#[derive(Clone, Debug)]
+pub struct Piece {
+    /// The piece in its print pose: resting on z = 0, centred in x/y.
+    pub placed: Mesh,
+    /// Maps the placed piece's coordinates back into the model's frame.
+    pub to_model: DMat4,
+    /// Volume (mm³).
+    pub volume_mm3: f64,
+    /// Overhang left in the print pose (mm²).
+    pub overhang_mm2: f64,
+    /// Build direction in the model's frame.
+    pub up: DVec3,
+    /// Which other pieces (indices) it mates with, across which cut (index into `cuts`).
+    pub mates: Vec<(usize, usize)>,
+}
+
+/// Facts about the input model.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SourceFacts {
+    /// Triangles of the full mesh.
+    pub triangles: usize,
+    /// Triangles of the mesh the search evaluated.
+    pub search_triangles: usize,
+    /// Whether simplification kept the mesh closed (or was not needed).
+    pub simplified_closed: bool,
+    /// Volume (mm³).
+    pub volume_mm3: f64,
+    /// Overhang as given, +Z up (mm²).
+    pub overhang_as_given_mm2: f64,
+    /// Overhang in its best stable pose (mm²).
+    pub overhang_best_pose_mm2: f64,
+}
+
+/// What a decomposition produced.
+#[derive(Clone, Debug)]
+pub struct Decomposition {
+    /// The input.
+    pub source: SourceFacts,
+    /// The chosen solution's effective cuts, in the model's frame.
+    pub cuts: Vec<Plane>,
+    /// The chosen solution as scored by the search (on the search mesh).
+    pub chosen: Solution,
+    /// Its index in `front`.
+    pub chosen_index: usize,
+    /// The pieces, cut from the full mesh.
+    pub pieces: Vec<Piece>,
+    /// Total overhang of the pieces (full mesh, mm²).
+    pub overhang_mm2: f64,
+    /// The Pareto front found by the search.
+    pub front: Vec<Solution>,
+    /// Fitness evaluations.
+    pub evaluations: u64,
+    /// Wall-clock time of the whole job (s).
+    pub wall_s: f64,
+}
+
+/// Why a decomposition failed.
+#[derive(Debug, thiserror::Error)]
+pub enum DecomposeError {
+    /// The model has no pose at all.
+    #[error("the model cannot be posed: {0}")]
+    Pose(#[from] crate::printability::PoseError),
+    /// Cutting the full-resolution mesh failed.
+    #[error("cutting the full mesh failed: {0}")]
+    Split(#[from] crate::mesh::SplitError),
+    /// A piece of the full mesh has no pose.
+    #[error("piece {piece} cannot be posed: {source}")]
+    PiecePose {
+        /// The piece.
+        piece: usize,
+        /// Why.
+        source: crate::printability::PoseError,
+    },
+}
+
+/// Decomposes a closed, outward mesh (see [`crate::mesh::into_solid`]).
+pub fn decompose(
+    model: &Mesh,
+    config: &DecomposeConfig,
+    progress: &mut dyn FnMut(Progress),
+) -> Result<Decomposition, DecomposeError> {
+    let start = Instant::now();
+    let (objective, source) = prepare(model, config)?;
+    let Outcome { front, evaluations } = search(&objective, &config.search, progress);
+    let tolerance = config.overhang_tolerance * source.overhang_best_pose_mm2;
+    let chosen = choose(&front, tolerance).cloned().unwrap_or(Solution {
+        genome: Vec::new(),
+        fitness: objective.evaluate(&[]),
+    });
+    let chosen_index = front.iter().position(|s| *s == chosen).unwrap_or(0);
+    let mut d = realise(model, &chosen.genome, &objective, source)?;
+    d.chosen = chosen;
+    d.chosen_index = chosen_index;
+    d.front = front;
+    d.evaluations = evaluations;
+    d.wall_s = start.elapsed().as_secs_f64();
+    Ok(d)
+}
+
+/// Applies a given genome (no search) and produces the pieces exactly as [`decompose`].
+pub fn apply_genome(
+    model: &Mesh,
+    genome: &CutGenome,
+    config: &DecomposeConfig,
+) -> Result<Decomposition, DecomposeError> {
+    let start = Instant::now();
+    let (objective, source) = prepare(model, config)?;
+    let fitness = objective.evaluate(genome);
+    let mut d = realise(model, genome, &objective, source)?;
+    d.chosen = Solution {
+        genome: genome.clone(),
+        fitness,
+    };
+    d.front = vec![d.chosen.clone()];
+    d.evaluations = 1;
+    d.wall_s = start.elapsed().as_secs_f64();
+    Ok(d)
+}
+
+/// The search's objective and the facts about the model.
+fn prepare(
+    model: &Mesh,
+    config: &DecomposeConfig,
+) -> Result<(Objective, SourceFacts), DecomposeError> {
+    let frame = model.aabb().unwrap_or(crate::mesh::Aabb {
+        min: DVec3::ZERO,
+        max: DVec3::ZERO,
+    });
+    let volume = model.signed_volume();
+    let search_mesh = if config.simplify < 1.0 {
+        let s = simplify(model, config.simplify);
+        (s.mesh, s.closed)
+    } else {
+        (model.clone(), true)
+    };
+    let pose = best_pose(model, &config.objective.pose)?;
+    let source = SourceFacts {
+        triangles: model.face_count(),
+        search_triangles: search_mesh.0.face_count(),
+        simplified_closed: search_mesh.1,
+        volume_mm3: volume,
+        overhang_as_given_mm2: crate::printability::overhang_area(
+            model,
+            DVec3::Z,
+            &config.objective.pose.overhang,
+        ),
+        overhang_best_pose_mm2: pose.overhang_mm2,
+    };
+    Ok((
+        Objective::new(search_mesh.0, frame, volume, config.objective),
+        source,
+    ))
+}
+
+/// Cuts the full mesh by `genome` and poses and places every piece.
+fn realise(
+    model: &Mesh,
+    genome: &CutGenome,
+    objective: &Objective,
+    source: SourceFacts,
+) -> Result<Decomposition, DecomposeError> {
+    let frame = model.aabb().unwrap_or(crate::mesh::Aabb {
+        min: DVec3::ZERO,
+        max: DVec3::ZERO,
+    });
+    let full = Objective::new(model.clone(), frame, source.volume_mm3, *objective.config());
+    let scored = full.score(genome);
+    if scored.pieces.is_empty() {
+        // Applying failed on the full mesh (the score says so); report it as an error.
+        let planes: Vec<Plane> = genome.iter().map(|c| cut_plane(c, &frame)).collect();
+        crate::search::apply_cuts(model, &planes, crate::mesh::snap_tolerance(model))?;
+    }
+    // Cap ids are genome positions; number the effective cuts 0, 1, … for people.
+    let mut cut_number = vec![usize::MAX; genome.len()];
+    let mut cuts = Vec::new();
+    for (i, (gene, &effective)) in genome.iter().zip(&scored.effective).enumerate() {
+        if effective {
+            cut_number[i] = cuts.len();
+            cuts.push(cut_plane(gene, &frame));
+        }
+    }
+    let mates = mates(
+        &scored.pieces.iter().map(|p| &p.mesh).collect::<Vec<_>>(),
+        &cut_number,
+    );
+    let mut pieces = Vec::with_capacity(scored.pieces.len());
+    let mut total = 0.0;
+    for (i, p) in scored.pieces.into_iter().enumerate() {
+        let pose: Pose = match p.pose {
+            Some(pose) => pose,
+            None => best_pose(&p.mesh, &objective.config().pose)
+                .map_err(|source| DecomposeError::PiecePose { piece: i, source })?,
+        };
+        let (rotation, translation) = place_on_bed(&p.mesh, &pose);
+        let mut placed = p.mesh;
+        placed.transform(rotation, translation);
+        total += pose.overhang_mm2;
+        pieces.push(Piece {
+            placed,
+            to_model: inverse_rigid(rotation, translation),
+            volume_mm3: p.volume_mm3,
+            overhang_mm2: pose.overhang_mm2,
+            up: pose.up,
+            mates: mates[i].clone(),
+        });
+    }
+    Ok(Decomposition {
+        source,
+        cuts,
+        chosen: Solution {
+            genome: genome.clone(),
+            fitness: scored.fitness,
+        },
+        chosen_index: 0,
+        pieces,
+        overhang_mm2: total,
+        front: Vec::new(),
+        evaluations: 0,
+        wall_s: 0.0,
+    })
+}
+
+/// `p ↦ Rᵀ (p − t)`, the inverse of `p ↦ R p + t`, as a 4×4 matrix.
+fn inverse_rigid(rotation: DMat3, translation: DVec3) -> DMat4 {
+    let rt = rotation.transpose();
+    DMat4::from_cols(
+        rt.x_axis.extend(0.0),
+        rt.y_axis.extend(0.0),
+        rt.z_axis.extend(0.0),
+        (-(rt * translation)).extend(1.0),
+    )
+}
+
+/// For each piece, the pieces it shares a cut face with and the cut's number.
+///
+/// Both sides of a cut get the same section vertices, bit for bit, so two pieces mate
+/// across cut `c` when their `Cap(c)` faces share a vertex position.
+fn mates(pieces: &[&Mesh], cut_number: &[usize]) -> Vec<Vec<(usize, usize)>> {
+    use std::collections::HashMap;
+    let mut owners: HashMap<(u32, [u64; 3]), Vec<usize>> = HashMap::new();
+    for (i, m) in pieces.iter().enumerate() {
+        for (f, origin) in m.faces().iter().zip(m.origins()) {
+            let FaceOrigin::Cap(c) = *origin else {
+                continue;
+            };
+            for &v in f {
+                let p = m.vertices()[v as usize].to_array().map(f64::to_bits);
+                let list = owners.entry((c, p)).or_default();
+                if list.last() != Some(&i) {
+                    list.push(i);
+                }
+            }
+        }
+    }
+    let mut out: Vec<Vec<(usize, usize)>> = vec![Vec::new(); pieces.len()];
+    for ((c, _), list) in owners {
+        let Some(&cut) = cut_number.get(c as usize) else {
+            continue;
+        };
+        for &a in &list {
+            for &b in &list {
+                if a != b && !out[a].contains(&(b, cut)) {
+                    out[a].push((b, cut));
+                }
+            }
+        }
+    }
+    for m in &mut out {
+        m.sort_unstable();
+    }
+    out
+}

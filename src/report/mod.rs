@@ -1,0 +1,106 @@
+//! Owns what a job hands the user: the piece STLs and `assembly.json`, written so the
+//! result folder appears whole or not at all.
+//!
+//! Knows nothing of the search's internals: it reads a finished [`Decomposition`].
+
+mod json;
+
+use std::path::{Path, PathBuf};
+
+pub use json::assembly_json;
+
+use crate::decompose::{DecomposeConfig, Decomposition};
+use crate::mesh::write_stl;
+
+/// Why a result could not be written.
+#[derive(Debug, thiserror::Error)]
+pub enum ReportError {
+    /// The result folder exists and replacing it was not asked for.
+    #[error("{} already exists (pass --force to replace it)", .0.display())]
+    Exists(PathBuf),
+    /// A file or folder could not be written.
+    #[error("cannot write {}: {source}", path.display())]
+    Io {
+        /// What was being written.
+        path: PathBuf,
+        /// Why it failed.
+        source: std::io::Error,
+    },
+}
+
+fn io(path: &Path) -> impl FnOnce(std::io::Error) -> ReportError + '_ {
+    move |source| ReportError::Io {
+        path: path.to_path_buf(),
+        source,
+    }
+}
+
+/// The relative path of piece `i` (0-based) inside a result folder.
+pub fn piece_file(model: &str, i: usize) -> String {
+    format!("pieces/{model}-{:02}.stl", i + 1)
+}
+
+/// Writes `out/<model>/` with `pieces/<model>-NN.stl` and `assembly.json`.
+///
+/// Everything goes into a hidden sibling folder first, which is renamed into place
+/// only when complete, so a crash or a full disk never leaves a half result. An
+/// existing result is replaced only with `force` (and then only after the new one is
+/// complete).
+pub fn write_result(
+    out: &Path,
+    model: &str,
+    source_file: &Path,
+    d: &Decomposition,
+    config: &DecomposeConfig,
+    force: bool,
+) -> Result<PathBuf, ReportError> {
+    let target = out.join(model);
+    if target.exists() && !force {
+        return Err(ReportError::Exists(target));
+    }
+    std::fs::create_dir_all(out).map_err(io(out))?;
+    let stamp = format!("{}-{}", std::process::id(), unique());
+    let tmp = out.join(format!(".{model}.partial-{stamp}"));
+    let result = fill(&tmp, model, source_file, d, config).and_then(|()| {
+        if target.exists() {
+            let old = out.join(format!(".{model}.old-{stamp}"));
+            std::fs::rename(&target, &old).map_err(io(&target))?;
+            std::fs::rename(&tmp, &target).map_err(io(&target))?;
+            let _ = std::fs::remove_dir_all(&old);
+        } else {
+            std::fs::rename(&tmp, &target).map_err(io(&target))?;
+        }
+        Ok(())
+    });
+    if result.is_err() {
+        let _ = std::fs::remove_dir_all(&tmp);
+    }
+    result.map(|()| target)
+}
+
+/// A number no other call in this process has used (for temporary names).
+fn unique() -> u64 {
+    use std::sync::atomic::{AtomicU64, Ordering};
+    static NEXT: AtomicU64 = AtomicU64::new(0);
+    NEXT.fetch_add(1, Ordering::Relaxed)
+}
+
+fn fill(
+    dir: &Path,
+    model: &str,
+    source_file: &Path,
+    d: &Decomposition,
+    config: &DecomposeConfig,
+) -> Result<(), ReportError> {
+    let pieces = dir.join("pieces");
+    std::fs::create_dir_all(&pieces).map_err(io(&pieces))?;
+    for (i, p) in d.pieces.iter().enumerate() {
+        let path = dir.join(piece_file(model, i));
+        write_stl(&path, &p.placed).map_err(io(&path))?;
+    }
+    let json = assembly_json(d, model, source_file, config);
+    let path = dir.join("assembly.json");
+    let text = serde_json::to_string_pretty(&json).unwrap_or_default() + "\n";
+    std::fs::write(&path, text).map_err(io(&path))?;
+    Ok(())
+}
