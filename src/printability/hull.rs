@@ -5,13 +5,13 @@
 //! the bottom of a box) comes back as many coplanar triangles, each of which alone
 //! may be too small to hold the centre of mass. Merging them gives the real polygon.
 //!
-//! parry's triangulation of a flat face is not clean when the face holds more points
-//! than its corners (a fan centre, points along an edge): it can contain zero-area
-//! triangles between collinear points, whose normals are pure rounding, and triangles
-//! folded over their neighbours, wound the wrong way. So only vertex distances decide
-//! which triangles form a facet, the interior of the hull decides which way it faces,
-//! and the contact polygon is the convex hull of the facet's corners, not the outline
-//! of its triangles.
+//! parry's quickhull is not robust when a flat face holds more points than its corners
+//! (a fan centre, points along an edge: every cut face), so it is given slightly moved
+//! points (see [`JOGGLE_REL`]). Even then its triangulation of a flat face, read with
+//! the original points, contains zero-area triangles between collinear points, whose
+//! normals are pure rounding. So only vertex distances decide which triangles form a
+//! facet, the interior of the hull decides which way it faces, and the contact polygon
+//! is the convex hull of the facet's corners, not the outline of its triangles.
 
 use glam::{DVec2, DVec3};
 use parry3d_f64::transformation::{ConvexHullError, try_convex_hull};
@@ -135,7 +135,8 @@ pub(crate) fn hull_facets(points: &[DVec3]) -> Result<HullFacets, PoseError> {
         })
         .sum();
     let volume = vol6.abs() / 6.0;
-    // A planar input comes back as a doubled flat polygon.
+    // A planar input comes back as a hull as thin as the joggle, flat again once read
+    // with the original points.
     if volume.is_nan() || volume <= FLAT_VOLUME_REL * diagonal.powi(3) {
         return Err(PoseError::Flat { volume_mm3: volume });
     }
@@ -154,8 +155,8 @@ pub(crate) fn hull_facets(points: &[DVec3]) -> Result<HullFacets, PoseError> {
 
     // Grow each facet from the largest triangle not yet taken, testing every candidate
     // against the seed's plane (not its neighbour's), so a curved surface cannot creep
-    // into one facet a little at a time.
-    // Keyed by the bits of the squared area (non-negative floats sort as their bits).
+    // into one facet a little at a time. (Sorted by the bits of the squared area, the
+    // same order as the values for non-negative floats.)
     let mut order: Vec<(u64, u32)> = (0..tris.len() as u32)
         .map(|t| (!cross[t as usize].length_squared().to_bits(), t))
         .collect();

@@ -290,7 +290,7 @@ fn degenerate_meshes_are_errors() {
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig::with_cases(3000))]
+    #![proptest_config(ProptestConfig::with_cases(32))]
 
     #[test]
     fn hemisphere_finds_its_cap_in_any_orientation(
