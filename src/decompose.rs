@@ -12,6 +12,9 @@ use crate::search::{
     cut_plane, search,
 };
 
+/// Share of the build volume the search on a simplified mesh keeps in reserve.
+const SIMPLIFIED_FIT_MARGIN: f64 = 0.02;
+
 /// Settings of a decomposition.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
 pub struct DecomposeConfig {
@@ -86,6 +89,8 @@ pub struct Decomposition {
     pub pieces: Vec<Piece>,
     /// Total overhang of the pieces (full mesh, mm²).
     pub overhang_mm2: f64,
+    /// Whether the pieces cut from the full mesh keep every constraint (size, fit).
+    pub feasible: bool,
     /// The Pareto front found by the search.
     pub front: Vec<Solution>,
     /// Fitness evaluations.
@@ -128,9 +133,35 @@ pub fn decompose(
         fitness: objective.evaluate(&[]),
     });
     let chosen_index = front.iter().position(|s| *s == chosen).unwrap_or(0);
-    let mut d = realise(model, &chosen.genome, &objective, source)?;
-    d.chosen = chosen;
-    d.chosen_index = chosen_index;
+    let mut picked = (
+        realise(model, &chosen.genome, &config.objective, source)?,
+        chosen,
+        chosen_index,
+    );
+    if !picked.0.feasible {
+        // Cut from the full mesh the choice breaks a constraint the search mesh kept
+        // (a piece a hair too big): take the least overhang that holds on the full mesh.
+        let mut others: Vec<(usize, &Solution)> = front
+            .iter()
+            .enumerate()
+            .filter(|(i, _)| *i != chosen_index)
+            .collect();
+        others.sort_by(|a, b| {
+            a.1.fitness
+                .overhang_mm2
+                .total_cmp(&b.1.fitness.overhang_mm2)
+        });
+        for (index, other) in others {
+            let alt = realise(model, &other.genome, &config.objective, source)?;
+            if alt.feasible {
+                picked = (alt, other.clone(), index);
+                break;
+            }
+        }
+    }
+    let (mut d, solution, index) = picked;
+    d.chosen = solution;
+    d.chosen_index = index;
     d.front = front;
     d.evaluations = evaluations;
     d.wall_s = start.elapsed().as_secs_f64();
@@ -146,7 +177,7 @@ pub fn apply_genome(
     let start = Instant::now();
     let (objective, source) = prepare(model, config)?;
     let fitness = objective.evaluate(genome);
-    let mut d = realise(model, genome, &objective, source)?;
+    let mut d = realise(model, genome, &config.objective, source)?;
     d.chosen = Solution {
         genome: genome.clone(),
         fitness,
@@ -186,8 +217,19 @@ fn prepare(
         ),
         overhang_best_pose_mm2: pose.overhang_mm2,
     };
+    // The simplified mesh is a little smaller than the original here and there, so a
+    // piece that just fits in the search may not fit when cut from the full mesh:
+    // the search plans with a slightly smaller printer.
+    let mut search_objective = config.objective;
+    if config.simplify < 1.0 {
+        search_objective.pose.build_volume = config
+            .objective
+            .pose
+            .build_volume
+            .map(|b| b * (1.0 - SIMPLIFIED_FIT_MARGIN));
+    }
     Ok((
-        Objective::new(search_mesh.0, frame, volume, config.objective),
+        Objective::new(search_mesh.0, frame, volume, search_objective),
         source,
     ))
 }
@@ -196,14 +238,14 @@ fn prepare(
 fn realise(
     model: &Mesh,
     genome: &CutGenome,
-    objective: &Objective,
+    config: &ObjectiveConfig,
     source: SourceFacts,
 ) -> Result<Decomposition, DecomposeError> {
     let frame = model.aabb().unwrap_or(crate::mesh::Aabb {
         min: DVec3::ZERO,
         max: DVec3::ZERO,
     });
-    let full = Objective::new(model.clone(), frame, source.volume_mm3, *objective.config());
+    let full = Objective::new(model.clone(), frame, source.volume_mm3, *config);
     let scored = full.score(genome);
     if scored.pieces.is_empty() {
         // Applying failed on the full mesh (the score says so); report it as an error.
@@ -228,7 +270,7 @@ fn realise(
     for (i, p) in scored.pieces.into_iter().enumerate() {
         let pose: Pose = match p.pose {
             Some(pose) => pose,
-            None => best_pose(&p.mesh, &objective.config().pose)
+            None => best_pose(&p.mesh, &config.pose)
                 .map_err(|source| DecomposeError::PiecePose { piece: i, source })?,
         };
         let (rotation, translation) = place_on_bed(&p.mesh, &pose);
@@ -254,6 +296,7 @@ fn realise(
         chosen_index: 0,
         pieces,
         overhang_mm2: total,
+        feasible: scored.fitness.is_feasible(),
         front: Vec::new(),
         evaluations: 0,
         wall_s: 0.0,

@@ -203,11 +203,7 @@ pub(crate) fn run_apply(args: ApplyArgs) -> anyhow::Result<()> {
                 if d.cuts.len() == 1 { "" } else { "s" },
                 d.pieces.len(),
                 d.overhang_mm2,
-                if d.chosen.fitness.is_feasible() {
-                    ""
-                } else {
-                    " (infeasible)"
-                }
+                if d.feasible { "" } else { " (infeasible)" }
             );
             Ok(())
         }
@@ -253,7 +249,7 @@ fn finish(
             0.0
         },
     );
-    if !d.chosen.fitness.is_feasible() {
+    if !d.feasible {
         println!(
             "  warning: no solution was found in which every piece is big enough and fits the \
              build volume; this is the closest (try more --max-cuts or --generations)"
@@ -321,7 +317,7 @@ fn objective_json(d: &Decomposition) -> serde_json::Value {
     json!({
         "overhang_mm2": d.overhang_mm2,
         "cuts": d.cuts.len(),
-        "feasible": d.chosen.fitness.is_feasible(),
+        "feasible": d.feasible,
         "pieces": d.pieces.iter().map(|p| p.overhang_mm2).collect::<Vec<_>>(),
     })
 }

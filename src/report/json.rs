@@ -100,7 +100,7 @@ pub fn assembly_json(
         "pieces": pieces,
         "pareto": pareto,
         "overhang_mm2": r(d.overhang_mm2, 4),
-        "feasible": d.chosen.fitness.is_feasible(),
+        "feasible": d.feasible,
         "reduction": r(reduction, 6),
     })
 }

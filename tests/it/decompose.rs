@@ -201,7 +201,7 @@ fn a_model_larger_than_the_printer_comes_out_in_pieces_that_fit() {
     c.search.seed = 2;
     c.objective.pose.build_volume = Some(DVec3::new(250.0, 210.0, 210.0));
     let d = decompose(&scaled, &c, &mut |_| {}).unwrap();
-    assert!(d.chosen.fitness.is_feasible(), "{:?}", d.chosen.fitness);
+    assert!(d.feasible, "{:?}", d.chosen.fitness);
     assert!(d.pieces.len() >= 2);
     for p in &d.pieces {
         let s = p.placed.aabb().unwrap().size();
