@@ -10,7 +10,10 @@ use anyhow::Context;
 use clap::Args;
 use cleave::mesh::{Mesh, Plane, Split, snap_tolerance, split, split_pieces};
 use cleave::printability::{OverhangEvaluator, PoseOptions, best_pose};
+use cleave::search::nsga2::random_genome;
+use cleave::search::{Objective, ObjectiveConfig, rng};
 use glam::DVec3;
+use rayon::prelude::*;
 use serde_json::json;
 
 use super::{load_solid, print_json, round};
@@ -100,6 +103,27 @@ pub(crate) fn run(args: BenchArgs) -> anyhow::Result<()> {
             let _ = std::hint::black_box(best_pose(&half, &pose_opts));
         });
 
+        // Fitness evaluations as the search makes them: random genomes of 1..=6 cuts,
+        // one thread, then a generation of 50 evaluated with rayon.
+        let objective = Objective::new(
+            mesh.clone(),
+            mesh.aabb().context("empty model")?,
+            mesh.signed_volume(),
+            ObjectiveConfig::default(),
+        );
+        let genomes: Vec<_> = (0..200)
+            .map(|i| random_genome(&mut rng::stream(7, 0, i), 6))
+            .collect();
+        let (eval_s, _) = time(budget, |i| {
+            std::hint::black_box(objective.evaluate(&genomes[i % genomes.len()]));
+        });
+        let (generation_s, _) = time(budget, |i| {
+            let start = (i * 50) % 150;
+            let batch = &genomes[start..start + 50];
+            let scores: Vec<_> = batch.par_iter().map(|g| objective.evaluate(g)).collect();
+            std::hint::black_box(scores);
+        });
+
         rows.push(json!({
             "model": path.display().to_string(),
             "triangles": mesh.face_count(),
@@ -113,6 +137,9 @@ pub(crate) fn run(args: BenchArgs) -> anyhow::Result<()> {
             "half_triangles": half.face_count(),
             "best_stable_pose_half_ms": round(pose_s * 1e3, 4),
             "poses_per_s": round(1.0 / pose_s, 1),
+            "evaluation_ms": round(eval_s * 1e3, 4),
+            "evaluations_per_s_one_thread": round(1.0 / eval_s, 1),
+            "evaluations_per_s_parallel": round(50.0 / generation_s, 1),
         }));
     }
     if args.json {
@@ -143,6 +170,14 @@ pub(crate) fn run(args: BenchArgs) -> anyhow::Result<()> {
             r["half_triangles"],
             r["best_stable_pose_half_ms"].as_f64().unwrap_or_default(),
             r["poses_per_s"].as_f64().unwrap_or_default()
+        );
+        println!(
+            "  fitness evaluation (1–6 cuts)     {:>10.3} ms   {:>10.0} /s, {:.0} /s on all cores",
+            r["evaluation_ms"].as_f64().unwrap_or_default(),
+            r["evaluations_per_s_one_thread"]
+                .as_f64()
+                .unwrap_or_default(),
+            r["evaluations_per_s_parallel"].as_f64().unwrap_or_default()
         );
     }
     Ok(())

@@ -21,6 +21,19 @@ pub fn into_components(mesh: Mesh) -> Vec<Mesh> {
     }
 }
 
+/// [`into_components`] without the components that hold no material: closed shells of
+/// negative or vanishing volume, which only a surface that passes through itself can
+/// leave behind when cut (a speck of an inverted pocket). `diagonal` is the size of
+/// the model the pieces come from.
+pub fn solid_components(mesh: Mesh, diagonal: f64) -> Vec<Mesh> {
+    let speck = 1e-12 * diagonal.powi(3);
+    let mut parts = into_components(mesh);
+    if parts.len() > 1 {
+        parts.retain(|p| p.signed_volume() > speck);
+    }
+    parts
+}
+
 fn single(mesh: Mesh) -> Vec<Mesh> {
     if mesh.is_empty() {
         Vec::new()

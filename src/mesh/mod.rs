@@ -11,7 +11,7 @@ mod stl;
 mod trimesh;
 
 pub use check::{NotSolid, Topology, TopologyError, check_closed, into_solid, topology};
-pub use components::{connected_components, into_components};
+pub use components::{connected_components, into_components, solid_components};
 pub use simplify::{Simplified, simplify};
 pub use split::{CapError, Pieces, Plane, Split, SplitError, snap_tolerance, split, split_pieces};
 pub use stl::{

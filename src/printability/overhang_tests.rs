@@ -1,37 +1,9 @@
 use super::*;
-use crate::mesh::Mesh;
+use crate::mesh::{Mesh, cuboid};
 use crate::printability::test_meshes::{load, synthetic};
 use glam::{DMat3, DQuat, DVec3};
 use proptest::prelude::*;
 use std::sync::OnceLock;
-
-/// An axis-aligned box, outward wound.
-fn cuboid(min: DVec3, max: DVec3) -> Mesh {
-    let v: Vec<DVec3> = (0..8)
-        .map(|i| {
-            DVec3::new(
-                if i & 1 == 0 { min.x } else { max.x },
-                if i & 2 == 0 { min.y } else { max.y },
-                if i & 4 == 0 { min.z } else { max.z },
-            )
-        })
-        .collect();
-    let f = vec![
-        [0, 2, 1],
-        [1, 2, 3],
-        [4, 5, 6],
-        [5, 7, 6],
-        [0, 1, 4],
-        [1, 5, 4],
-        [2, 6, 3],
-        [3, 6, 7],
-        [0, 4, 2],
-        [2, 4, 6],
-        [1, 3, 5],
-        [3, 7, 5],
-    ];
-    Mesh::new(v, f).unwrap()
-}
 
 /// Two meshes as one (disjoint parts are fine for overhang).
 fn union(a: &Mesh, b: &Mesh) -> Mesh {

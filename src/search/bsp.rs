@@ -1,6 +1,6 @@
 //! The BSP tree a genome decodes to, and applying it to a mesh.
 
-use crate::mesh::{Mesh, Plane, Split, SplitError, into_components, split};
+use crate::mesh::{Mesh, Plane, Split, SplitError, solid_components, split};
 
 /// What applying a tree of cuts to a mesh gave.
 #[derive(Clone, Debug, Default)]
@@ -35,6 +35,7 @@ enum Node {
 /// convex, so no mesh test is needed to place it. Cap faces of plane `i` are tagged
 /// `FaceOrigin::Cap(i)`. `snap` is the split's snapping distance.
 pub fn apply_cuts(mesh: &Mesh, planes: &[Plane], snap: f64) -> Result<Applied, SplitError> {
+    let diagonal = mesh.aabb().map_or(0.0, |b| b.diagonal());
     let mut nodes = vec![Node::Leaf(vec![mesh.clone()])];
     let mut effective = Vec::with_capacity(planes.len());
     for (i, plane) in planes.iter().enumerate() {
@@ -55,8 +56,8 @@ pub fn apply_cuts(mesh: &Mesh, planes: &[Plane], snap: f64) -> Result<Applied, S
             match split(&m, plane, i as u32, snap)? {
                 Split::Both { negative, positive } => {
                     cut_material = true;
-                    negs.extend(into_components(negative));
-                    poss.extend(into_components(positive));
+                    negs.extend(solid_components(negative, diagonal));
+                    poss.extend(solid_components(positive, diagonal));
                 }
                 Split::Negative => negs.push(m),
                 Split::Positive => poss.push(m),

@@ -45,7 +45,9 @@ fn check_cut(mesh: &Mesh, plane: &Plane) -> Result<usize, String> {
     if ((surface - a0) / a0).abs() > 1e-6 {
         return Err(format!("surface areas add up to {surface}, not {a0}"));
     }
-    if (cap_neg - cap_pos).abs() > 1e-9 * a0 {
+    // Specks of a self-intersecting surface are dropped from one side (see
+    // `solid_components`), taking their sliver of cap along.
+    if (cap_neg - cap_pos).abs() > 1e-6 * a0 {
         return Err(format!("caps differ: {cap_neg} vs {cap_pos}"));
     }
     Ok(all.len())
@@ -177,4 +179,21 @@ fn t_shape_cut_under_the_bar_gives_pieces_without_overhang() {
     );
     assert_eq!(o.len(), 2);
     assert!(o.iter().all(|&a| a < 1e-9), "{o:?}");
+}
+
+// Found by the random-plane test in CI: the horse's surface passes through itself
+// near this plane, and the cut left a closed speck of -3e-5 mm³ as a "piece".
+#[test]
+fn cut_through_a_self_intersection_leaves_no_inverted_speck() {
+    let Some(m) = solid("horse.stl") else { return };
+    let plane = Plane::new(
+        DVec3::new(-7.795631433265795, 31.548635624877974, 26.9484444220621),
+        DVec3::new(
+            -0.8846682320531571,
+            -0.012288979655070488,
+            0.46605911660966226,
+        ),
+    )
+    .unwrap();
+    check_cut(&m, &plane).unwrap();
 }

@@ -17,7 +17,7 @@ use std::collections::HashMap;
 
 use glam::DVec3;
 
-use super::components::into_components;
+use super::components::solid_components;
 use super::{FaceOrigin, Mesh, connected_components};
 
 pub use cap::CapError;
@@ -179,10 +179,11 @@ pub struct Pieces {
 ///
 /// When the plane misses the solid, the whole mesh (as its components) is on one side.
 pub fn split_pieces(mesh: &Mesh, plane: &Plane, cut: u32, snap: f64) -> Result<Pieces, SplitError> {
+    let diagonal = mesh.aabb().map_or(0.0, |b| b.diagonal());
     Ok(match split(mesh, plane, cut, snap)? {
         Split::Both { negative, positive } => Pieces {
-            negative: into_components(negative),
-            positive: into_components(positive),
+            negative: solid_components(negative, diagonal),
+            positive: solid_components(positive, diagonal),
         },
         Split::Negative => Pieces {
             negative: connected_components(mesh),
