@@ -18,9 +18,14 @@ const SIGMA_RANDOM: f64 = 0.3;
 const SIGMA_SEEDED: f64 = 0.15;
 /// Evaluations one cut count may use, restarts included (improved mode only).
 const BUDGET_PER_K: u64 = 1200;
+/// The single cut gets a larger budget: its evaluations are the cheapest (two
+/// pieces) and every later k starts from it.
+const BUDGET_ONE_CUT: u64 = 2000;
 /// Random genomes tried before the first run of each cut count (improved mode), as a
 /// multiple of λ: the best of them, or the best of k − 1 cuts plus one, is the start.
 const SCOUTS_PER_LAMBDA: usize = 3;
+/// For one cut the landscape is 5-dimensional and many-basined: scout it wider.
+const SCOUTS_PER_LAMBDA_ONE_CUT: usize = 20;
 
 /// Runs CMA-ES for k = 1, 2, … cuts up to `max_cuts`.
 ///
@@ -60,7 +65,12 @@ pub(crate) fn cmaes(
         let (mut mean, mut sigma) = (random_genome(&mut start_rng), SIGMA_RANDOM);
         if improved {
             let lambda = CmaEs::new(mean.concat(), sigma, CmaConfig::default()).lambda();
-            let mut scouts: Vec<CutGenome> = (0..SCOUTS_PER_LAMBDA * lambda)
+            let per_lambda = if k == 1 {
+                SCOUTS_PER_LAMBDA_ONE_CUT
+            } else {
+                SCOUTS_PER_LAMBDA
+            };
+            let mut scouts: Vec<CutGenome> = (0..per_lambda * lambda)
                 .map(|_| random_genome(&mut start_rng))
                 .collect();
             if !previous.0.is_empty() {
@@ -103,7 +113,8 @@ pub(crate) fn cmaes(
                 }
             }
             let spent = state.evaluations - spent_before;
-            if !improved || spent + 2 * es.lambda() as u64 * 10 > BUDGET_PER_K {
+            let budget = if k == 1 { BUDGET_ONE_CUT } else { BUDGET_PER_K };
+            if !improved || spent + 2 * es.lambda() as u64 * 10 > budget {
                 break;
             }
             // IPOP: restart from the best so far with twice the population.
