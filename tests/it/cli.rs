@@ -17,16 +17,21 @@ fn json_of(out: &[u8]) -> Value {
         .unwrap_or_else(|e| panic!("bad JSON ({e}): {}", String::from_utf8_lossy(out)))
 }
 
+/// `cleave inspect PATH --json`, which must succeed.
+fn inspect_json(path: &Path) -> Value {
+    let out = cleave()
+        .arg("inspect")
+        .arg(path)
+        .arg("--json")
+        .assert()
+        .success();
+    json_of(&out.get_output().stdout)
+}
+
 #[test]
 fn inspect_reports_every_shared_mesh() {
     for path in all_shared_stls() {
-        let out = cleave()
-            .arg("inspect")
-            .arg(&path)
-            .arg("--json")
-            .assert()
-            .success();
-        let v = json_of(&out.get_output().stdout);
+        let v = inspect_json(&path);
         for key in [
             "triangles",
             "vertices",
@@ -150,13 +155,7 @@ fn open_mesh_is_inspected_but_not_cut() {
     let path = dir.path().join("open.stl");
     let tri = [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]];
     std::fs::write(&path, binary_stl(&[tri], 1)).unwrap();
-    let out = cleave()
-        .arg("inspect")
-        .arg(&path)
-        .arg("--json")
-        .assert()
-        .success();
-    let v = json_of(&out.get_output().stdout);
+    let v = inspect_json(&path);
     assert_eq!(v["closed"], false);
     assert!(v["best_pose"].is_null());
     let out = cleave()
