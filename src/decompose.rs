@@ -193,10 +193,7 @@ fn prepare(
     model: &Mesh,
     config: &DecomposeConfig,
 ) -> Result<(Objective, SourceFacts), DecomposeError> {
-    let frame = model.aabb().unwrap_or(crate::mesh::Aabb {
-        min: DVec3::ZERO,
-        max: DVec3::ZERO,
-    });
+    let frame = frame_of(model);
     let volume = model.signed_volume();
     let search_mesh = if config.simplify < 1.0 {
         let s = simplify(model, config.simplify);
@@ -241,10 +238,7 @@ fn realise(
     config: &ObjectiveConfig,
     source: SourceFacts,
 ) -> Result<Decomposition, DecomposeError> {
-    let frame = model.aabb().unwrap_or(crate::mesh::Aabb {
-        min: DVec3::ZERO,
-        max: DVec3::ZERO,
-    });
+    let frame = frame_of(model);
     let full = Objective::new(model.clone(), frame, source.volume_mm3, *config);
     let scored = full.score(genome);
     if scored.pieces.is_empty() {
@@ -300,6 +294,15 @@ fn realise(
         front: Vec::new(),
         evaluations: 0,
         wall_s: 0.0,
+    })
+}
+
+/// The box genes are decoded in: the full model's (a point at the origin for an empty
+/// mesh, which then has nothing to cut).
+fn frame_of(model: &Mesh) -> crate::mesh::Aabb {
+    model.aabb().unwrap_or(crate::mesh::Aabb {
+        min: DVec3::ZERO,
+        max: DVec3::ZERO,
     })
 }
 

@@ -9,7 +9,7 @@ use clap::Args;
 use cleave::decompose::{DecomposeConfig, Decomposition, apply_genome, decompose};
 use cleave::mesh::{Mesh, into_solid, parse_stl};
 use cleave::report::{assembly_json, write_result};
-use cleave::search::{CutGenome, Method, Progress};
+use cleave::search::{CutGenome, Method, Progress, genome_from_genes};
 use glam::DVec3;
 use serde_json::json;
 
@@ -281,10 +281,7 @@ fn parse_genome(s: &str) -> anyhow::Result<CutGenome> {
     if genes.iter().any(|g| !(0.0..=1.0).contains(g)) {
         anyhow::bail!("--genome values must be in [0, 1]");
     }
-    Ok(genes
-        .chunks_exact(5)
-        .map(|c| [c[0], c[1], c[2], c[3], c[4]])
-        .collect())
+    Ok(genome_from_genes(&genes))
 }
 
 fn genome_from(path: &Path, k: usize) -> anyhow::Result<CutGenome> {

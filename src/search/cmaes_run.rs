@@ -2,7 +2,7 @@
 
 use super::cmaes::{CmaConfig, CmaEs};
 use super::front::Archive;
-use super::genome::CutGenome;
+use super::genome::{CutGenome, genome_from_genes};
 use super::objective::Objective;
 use super::rng;
 use super::run::{Outcome, Progress, SearchConfig, evaluate_all, tag};
@@ -102,7 +102,8 @@ pub(crate) fn cmaes(
             let seed = rng::sub_seed(run_seed, restart);
             loop {
                 let candidates = es.ask(seed);
-                let genomes: Vec<CutGenome> = candidates.iter().map(|x| to_genome(x)).collect();
+                let genomes: Vec<CutGenome> =
+                    candidates.iter().map(|x| genome_from_genes(x)).collect();
                 let scored = state.evaluate_batch(&genomes);
                 let values: Vec<f64> = scored.iter().map(|s| s.1).collect();
                 best = scored.into_iter().fold(best, keep_best);
@@ -183,11 +184,4 @@ fn keep_best(best: Option<(CutGenome, f64)>, next: (CutGenome, f64)) -> Option<(
         Some(b) if b.1 <= next.1 => Some(b),
         _ => Some(next),
     }
-}
-
-/// CMA-ES candidates are already inside [0, 1]: only the grouping into cuts is left.
-fn to_genome(x: &[f64]) -> CutGenome {
-    x.chunks_exact(5)
-        .map(|c| std::array::from_fn(|i| c[i]))
-        .collect()
 }

@@ -11,6 +11,15 @@ pub type Cut = [f64; 5];
 /// A decomposition's genome: its cuts in insertion order (order shapes the BSP tree).
 pub type CutGenome = Vec<Cut>;
 
+/// Groups a flat list of genes (as CMA-ES and the command line hold them) into cuts of
+/// five; a trailing incomplete cut is ignored.
+pub fn genome_from_genes(genes: &[f64]) -> CutGenome {
+    genes
+        .chunks_exact(5)
+        .map(|c| std::array::from_fn(|i| c[i]))
+        .collect()
+}
+
 /// The plane a cut's genes describe: the point scaled into `bbox`, the normal
 /// `R_y(b·π) R_x(a·π) ẑ`, which reaches every direction up to sign.
 pub fn cut_plane(cut: &Cut, bbox: &Aabb) -> Plane {

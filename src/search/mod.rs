@@ -26,6 +26,6 @@ mod run;
 
 pub use bsp::{Applied, apply_cuts};
 pub use front::{Archive, Solution, choose};
-pub use genome::{Cut, CutGenome, cut_genes, cut_plane};
+pub use genome::{Cut, CutGenome, cut_genes, cut_plane, genome_from_genes};
 pub use objective::{Objective, ObjectiveConfig, Scored, ScoredPiece};
 pub use run::{Method, Outcome, Progress, SearchConfig, search};

@@ -5,7 +5,7 @@ use rayon::prelude::*;
 
 use super::fitness::Fitness;
 use super::front::{Archive, Solution};
-use super::genome::CutGenome;
+use super::genome::{CutGenome, genome_from_genes};
 use super::nsga2::{CutVariation, Individual, Nsga2, Nsga2Config, random_genome};
 use super::objective::Objective;
 use super::rng;
@@ -194,14 +194,7 @@ fn polish(objective: &Objective, seed: u64, archive: &mut Archive) -> u64 {
         let run_seed = rng::sub_seed(seed, tag::POLISH * 1000 + i as u64);
         loop {
             let candidates = es.ask(run_seed);
-            let genomes: Vec<CutGenome> = candidates
-                .iter()
-                .map(|x| {
-                    x.chunks_exact(5)
-                        .map(|c| std::array::from_fn(|j| c[j]))
-                        .collect()
-                })
-                .collect();
+            let genomes: Vec<CutGenome> = candidates.iter().map(|x| genome_from_genes(x)).collect();
             let scores = evaluate_all(objective, &genomes);
             spent += scores.len() as u64;
             for (g, f) in genomes.iter().zip(&scores) {
