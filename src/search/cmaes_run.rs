@@ -2,7 +2,7 @@
 
 use super::cmaes::{CmaConfig, CmaEs};
 use super::front::Archive;
-use super::genome::{CutGenome, genome_from_genes};
+use super::genome::{Cut, CutGenome, across_seam, genome_from_genes};
 use super::objective::Objective;
 use super::rng;
 use super::run::{Outcome, Progress, SearchConfig, evaluate_all, tag};
@@ -16,11 +16,13 @@ const SIGMA_RANDOM: f64 = 0.3;
 /// Initial step size for a run started from a good genome: smaller, so the cuts
 /// already found are refined rather than thrown away.
 const SIGMA_SEEDED: f64 = 0.15;
+/// Step size for a restart continuing a basin across an angle seam.
+const SIGMA_ACROSS_SEAM: f64 = 0.03;
 /// Evaluations one cut count may use, restarts included (improved mode only).
 const BUDGET_PER_K: u64 = 1200;
 /// The single cut gets a larger budget: its evaluations are the cheapest (two
 /// pieces) and every later k starts from it.
-const BUDGET_ONE_CUT: u64 = 2000;
+const BUDGET_ONE_CUT: u64 = 4000;
 /// Random genomes tried before the first run of each cut count (improved mode), as a
 /// multiple of λ: the best of them, or the best of k − 1 cuts plus one, is the start.
 const SCOUTS_PER_LAMBDA: usize = 3;
@@ -73,11 +75,17 @@ pub(crate) fn cmaes(
             let mut scouts: Vec<CutGenome> = (0..per_lambda * lambda)
                 .map(|_| random_genome(&mut start_rng))
                 .collect();
-            if !previous.0.is_empty() {
+            let mut with_previous = |cut: Cut| {
                 let mut g = previous.0.clone();
-                g.push(random_genome(&mut start_rng)[0]);
-                scouts.insert(0, g);
+                g.push(cut);
+                g
+            };
+            let mut planned: Vec<CutGenome> =
+                axis_cuts().into_iter().map(&mut with_previous).collect();
+            if !previous.0.is_empty() {
+                planned.insert(0, with_previous(random_genome(&mut start_rng)[0]));
             }
+            scouts.splice(0..0, planned);
             best = state
                 .evaluate_batch(&scouts)
                 .into_iter()
@@ -118,12 +126,26 @@ pub(crate) fn cmaes(
             if !improved || spent + 2 * es.lambda() as u64 * 10 > budget {
                 break;
             }
-            // IPOP: restart from the best so far with twice the population.
+            // IPOP: restart from the best so far with twice the population; every
+            // other restart from its mirror across an angle seam when it lies on one.
             lambda = Some(2 * es.lambda());
+            sigma = SIGMA_SEEDED;
             if let Some((g, _)) = &best {
                 mean = g.clone();
+                if restart % 2 == 0 {
+                    let mut mirrored = false;
+                    for cut in &mut mean {
+                        if let Some(m) = across_seam(cut) {
+                            *cut = m;
+                            mirrored = true;
+                        }
+                    }
+                    // Continue the basin on the other side, do not explore anew.
+                    if mirrored {
+                        sigma = SIGMA_ACROSS_SEAM;
+                    }
+                }
             }
-            sigma = SIGMA_SEEDED;
         }
         let Some(best) = best else { break };
         // The paper's rule: stop once k cuts are no better than k − 1. Seeded runs go
@@ -143,6 +165,23 @@ pub(crate) fn cmaes(
         front: state.archive.front(),
         evaluations: state.evaluations,
     }
+}
+
+/// Cuts square to the model's axes at a few heights: models are mostly designed
+/// axis-aligned, so these are cheap, often good starts that random genes rarely hit.
+fn axis_cuts() -> Vec<Cut> {
+    const OFFSETS: [f64; 5] = [1.0 / 6.0, 2.0 / 6.0, 0.5, 4.0 / 6.0, 5.0 / 6.0];
+    // (a, b) of +X, −Y and +Z (see `cut_normal`), and the gene the offset moves.
+    const AXES: [(f64, f64, usize); 3] = [(0.0, 0.5, 0), (0.5, 0.0, 1), (0.0, 0.0, 2)];
+    AXES.iter()
+        .flat_map(|&(a, b, axis)| {
+            OFFSETS.iter().map(move |&t| {
+                let mut cut = [0.5, 0.5, 0.5, a, b];
+                cut[axis] = t;
+                cut
+            })
+        })
+        .collect()
 }
 
 struct State<'a> {

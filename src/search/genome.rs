@@ -65,6 +65,28 @@ pub fn cut_genes(point: DVec3, normal: DVec3, bbox: &Aabb) -> Cut {
     [f.x, f.y, f.z, a, b]
 }
 
+/// How close (in genes) to an angle bound a cut counts as lying on a seam.
+const SEAM_BAND: f64 = 0.05;
+
+/// The same cut written on the other side of an angle seam, if it lies near one.
+///
+/// The angle chart has seams a bounded search cannot cross: `a = 0` and `a = 1` give
+/// opposite normals (the same plane), and `b = 0` meets `b = 1` with `a ↦ 1 − a`. A
+/// basin that straddles a seam is cut in two by the bounds; restarting from the mirror
+/// lets the search walk into the other half. The mirror flips one small component of
+/// the normal (by at most `2·SEAM_BAND·π`), so it is near, not equal to, the cut.
+pub fn across_seam(cut: &Cut) -> Option<Cut> {
+    let [x, y, z, a, b] = *cut;
+    let near = |g: f64| !(SEAM_BAND..=1.0 - SEAM_BAND).contains(&g);
+    if near(b) {
+        Some([x, y, z, 1.0 - a, 1.0 - b])
+    } else if near(a) {
+        Some([x, y, z, 1.0 - a, b])
+    } else {
+        None
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -75,6 +97,30 @@ mod tests {
         assert!((cut_normal(0.0, 0.0) - DVec3::Z).length() < 1e-15);
         assert!((cut_normal(0.0, 0.5) - DVec3::X).length() < 1e-15);
         assert!((cut_normal(0.5, 0.0) + DVec3::Y).length() < 1e-15);
+    }
+
+    #[test]
+    fn the_mirror_across_a_seam_is_nearly_the_same_plane() {
+        for cut in [
+            [0.5, 0.5, 0.5, 0.537, 0.013],
+            [0.5, 0.5, 0.5, 0.3, 0.99],
+            [0.5, 0.5, 0.5, 0.01, 0.4],
+            [0.5, 0.5, 0.5, 0.98, 0.6],
+        ] {
+            let mirror = across_seam(&cut).unwrap();
+            let (n, m) = (cut_normal(cut[3], cut[4]), cut_normal(mirror[3], mirror[4]));
+            // Same plane up to sign, within the band's angle.
+            let angle = n.dot(m).abs().min(1.0).acos();
+            assert!(
+                angle <= 2.0 * SEAM_BAND * std::f64::consts::PI + 1e-12,
+                "{cut:?}: {angle}"
+            );
+            assert!(mirror[3..].iter().all(|g| (0.0..=1.0).contains(g)));
+        }
+        assert!(across_seam(&[0.5, 0.5, 0.5, 0.5, 0.5]).is_none());
+        // Exactly on the seam the mirror is the very same plane.
+        let (n, m) = (cut_normal(0.3, 0.0), cut_normal(0.7, 1.0));
+        assert!(n.cross(m).length() < 1e-12);
     }
 
     proptest! {
