@@ -5,6 +5,7 @@ use std::time::Instant;
 
 use glam::{DMat3, DMat4, DVec3};
 
+use crate::label::{Label, LabelOptions, engrave_label};
 use crate::mesh::{FaceOrigin, Mesh, Plane, simplify};
 use crate::printability::{Pose, best_pose, place_on_bed};
 use crate::search::{
@@ -27,6 +28,10 @@ pub struct DecomposeConfig {
     /// A solution with fewer cuts is chosen when its overhang is within this fraction of
     /// the uncut model's best-pose overhang of the least on the front.
     pub overhang_tolerance: f64,
+    /// Engrave each piece's number into one of its cut faces.
+    pub label_pieces: bool,
+    /// How numbers are engraved.
+    pub label: LabelOptions,
 }
 
 impl Default for DecomposeConfig {
@@ -36,6 +41,8 @@ impl Default for DecomposeConfig {
             objective: ObjectiveConfig::default(),
             simplify: 0.1,
             overhang_tolerance: 0.05,
+            label_pieces: true,
+            label: LabelOptions::default(),
         }
     }
 }
@@ -55,6 +62,12 @@ pub struct Piece {
     pub up: DVec3,
     /// Which other pieces (indices) it mates with, across which cut (index into `cuts`).
     pub mates: Vec<(usize, usize)>,
+    /// The cut (index into `cuts`) whose face it rests on, if it rests on a cut face.
+    pub rests_on: Option<usize>,
+    /// The number engraved into it (its `cut` is an index into `cuts`).
+    pub label: Option<Label>,
+    /// Why it has no engraved number, when numbers were asked for.
+    pub label_note: Option<String>,
 }
 
 /// Facts about the input model.
@@ -164,6 +177,9 @@ pub fn decompose(
     d.chosen_index = index;
     d.front = front;
     d.evaluations = evaluations;
+    if config.label_pieces {
+        number_pieces(&mut d, config);
+    }
     d.wall_s = start.elapsed().as_secs_f64();
     Ok(d)
 }
@@ -184,6 +200,9 @@ pub fn apply_genome(
     };
     d.front = vec![d.chosen.clone()];
     d.evaluations = 1;
+    if config.label_pieces {
+        number_pieces(&mut d, config);
+    }
     d.wall_s = start.elapsed().as_secs_f64();
     Ok(d)
 }
@@ -261,7 +280,14 @@ fn realise(
     );
     let mut pieces = Vec::with_capacity(scored.pieces.len());
     let mut total = 0.0;
-    for (i, p) in scored.pieces.into_iter().enumerate() {
+    for (i, mut p) in scored.pieces.into_iter().enumerate() {
+        // From here on a cap's id is its cut's index in `cuts`.
+        p.mesh.map_origins(|o| match o {
+            FaceOrigin::Cap(g) => {
+                FaceOrigin::Cap(cut_number.get(g as usize).map_or(u32::MAX, |&c| c as u32))
+            }
+            surface => surface,
+        });
         let pose: Pose = match p.pose {
             Some(pose) => pose,
             None => best_pose(&p.mesh, &config.pose)
@@ -272,12 +298,15 @@ fn realise(
         placed.transform(rotation, translation);
         total += pose.overhang_mm2;
         pieces.push(Piece {
+            rests_on: resting_cut(&placed, config.pose.overhang.bed_tolerance_mm),
             placed,
             to_model: inverse_rigid(rotation, translation),
             volume_mm3: p.volume_mm3,
             overhang_mm2: pose.overhang_mm2,
             up: pose.up,
             mates: mates[i].clone(),
+            label: None,
+            label_note: None,
         });
     }
     Ok(Decomposition {
@@ -295,6 +324,57 @@ fn realise(
         evaluations: 0,
         wall_s: 0.0,
     })
+}
+
+/// The cut whose face carries most of a placed piece's bed contact, if a cut face does.
+fn resting_cut(placed: &Mesh, bed_tolerance_mm: f64) -> Option<usize> {
+    let low = placed.aabb()?.min.z;
+    let mut area: Vec<(FaceOrigin, f64)> = Vec::new();
+    for f in 0..placed.face_count() {
+        let c = placed.face_cross(f);
+        let flat_down = c.z < 0.0 && c.z * c.z >= 0.999 * c.length_squared();
+        if flat_down
+            && placed
+                .triangle(f)
+                .iter()
+                .all(|p| p.z - low <= bed_tolerance_mm)
+        {
+            let origin = placed.origins()[f];
+            match area.iter_mut().find(|(o, _)| *o == origin) {
+                Some(entry) => entry.1 += c.length(),
+                None => area.push((origin, c.length())),
+            }
+        }
+    }
+    let (origin, _) = area.into_iter().max_by(|a, b| a.1.total_cmp(&b.1))?;
+    match origin {
+        FaceOrigin::Cap(c) => Some(c as usize),
+        FaceOrigin::Surface => None,
+    }
+}
+
+/// Engraves every piece's number into one of its cut faces and recounts what the
+/// recesses change: volume, and overhang (a recess roof or a bridged bed recess).
+fn number_pieces(d: &mut Decomposition, config: &DecomposeConfig) {
+    use rayon::prelude::*;
+    let overhang = config.objective.pose.overhang;
+    d.pieces.par_iter_mut().enumerate().for_each(|(i, piece)| {
+        match engrave_label(
+            &piece.placed,
+            &(i + 1).to_string(),
+            overhang.bed_tolerance_mm,
+            &config.label,
+        ) {
+            Ok((mesh, label)) => {
+                piece.volume_mm3 = mesh.signed_volume();
+                piece.overhang_mm2 = crate::printability::overhang_area(&mesh, DVec3::Z, &overhang);
+                piece.placed = mesh;
+                piece.label = Some(label);
+            }
+            Err(why) => piece.label_note = Some(why.to_string()),
+        }
+    });
+    d.overhang_mm2 = d.pieces.iter().map(|p| p.overhang_mm2).sum();
 }
 
 /// The box genes are decoded in: the full model's (a point at the origin for an empty

@@ -11,6 +11,8 @@
 //! [`mesh`] owns geometry and topology; [`printability`] owns overhang and print poses.
 
 pub mod decompose;
+pub mod glyph;
+pub mod label;
 pub mod mesh;
 pub mod printability;
 pub mod report;

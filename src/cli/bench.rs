@@ -1,17 +1,19 @@
 //! `cleave bench`: how fast the geometry core is on real models.
 //!
 //! Each figure is the mean over as many calls as fit in the time budget, after one
-//! warm-up call, on one thread.
+//! warm-up call, on one thread unless it says otherwise.
 
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 use anyhow::Context;
 use clap::Args;
+use cleave::decompose::{DecomposeConfig, apply_genome};
 use cleave::mesh::{Mesh, Plane, Split, snap_tolerance, split, split_pieces};
 use cleave::printability::{OverhangEvaluator, PoseOptions, best_pose};
+use cleave::report::{PICTURE_SIZE, PictureOptions, render_pictures};
 use cleave::search::nsga2::random_genome;
-use cleave::search::{Objective, ObjectiveConfig, rng};
+use cleave::search::{Objective, ObjectiveConfig, genome_from_genes, rng};
 use glam::DVec3;
 use rayon::prelude::*;
 use serde_json::json;
@@ -124,6 +126,23 @@ pub(crate) fn run(args: BenchArgs) -> anyhow::Result<()> {
             std::hint::black_box(scores);
         });
 
+        // The assembly pictures of a four-piece decomposition (two cuts through the
+        // middle), numbers engraved, at the size the sheet uses.
+        let genome = genome_from_genes(&[0.5, 0.5, 0.5, 0.0, 0.0, 0.5, 0.5, 0.5, 0.0, 0.5]);
+        let config = DecomposeConfig {
+            simplify: 1.0,
+            ..DecomposeConfig::default()
+        };
+        let d = apply_genome(mesh, &genome, &config)?;
+        let picture_options = PictureOptions {
+            size: PICTURE_SIZE,
+            overhang: config.objective.pose.overhang,
+            bed: config.objective.pose.build_volume,
+        };
+        let (pictures_s, _) = time(budget, |_| {
+            let _ = std::hint::black_box(render_pictures(&d, &picture_options));
+        });
+
         rows.push(json!({
             "model": path.display().to_string(),
             "triangles": mesh.face_count(),
@@ -140,6 +159,8 @@ pub(crate) fn run(args: BenchArgs) -> anyhow::Result<()> {
             "evaluation_ms": round(eval_s * 1e3, 4),
             "evaluations_per_s_one_thread": round(1.0 / eval_s, 1),
             "evaluations_per_s_parallel": round(50.0 / generation_s, 1),
+            "pictures": d.pieces.len() + 2,
+            "pictures_ms": round(pictures_s * 1e3, 2),
         }));
     }
     if args.json {
@@ -178,6 +199,11 @@ pub(crate) fn run(args: BenchArgs) -> anyhow::Result<()> {
                 .as_f64()
                 .unwrap_or_default(),
             r["evaluations_per_s_parallel"].as_f64().unwrap_or_default()
+        );
+        println!(
+            "  assembly pictures ({} at {PICTURE_SIZE} px)  {:>10.1} ms (all cores)",
+            r["pictures"],
+            r["pictures_ms"].as_f64().unwrap_or_default()
         );
     }
     Ok(())

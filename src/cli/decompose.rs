@@ -31,6 +31,9 @@ pub(crate) struct JobArgs {
     /// Smallest piece, as a fraction of the model's volume.
     #[arg(long, default_value_t = 0.02, value_name = "FRACTION")]
     min_piece: f64,
+    /// Do not engrave piece numbers into the cut faces.
+    #[arg(long)]
+    no_labels: bool,
     /// Folder for the result (`DIR/<model>/`); `decompose` uses `out` when not given,
     /// `apply` then writes nothing and only reports the objective.
     #[arg(long, value_name = "DIR")]
@@ -63,6 +66,7 @@ impl JobArgs {
             .with_build_volume(Some(DVec3::from(self.build_volume)));
         c.objective.min_piece_fraction = self.min_piece;
         c.simplify = self.simplify;
+        c.label_pieces = !self.no_labels;
         Ok(c)
     }
 }

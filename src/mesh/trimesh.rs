@@ -233,6 +233,13 @@ impl Mesh {
         }
     }
 
+    /// Rewrites every face's origin (for renumbering cuts).
+    pub fn map_origins(&mut self, f: impl Fn(FaceOrigin) -> FaceOrigin) {
+        for o in &mut self.origins {
+            *o = f(*o);
+        }
+    }
+
     /// Moves every vertex by `offset`.
     pub fn translate(&mut self, offset: DVec3) {
         for v in &mut self.vertices {

@@ -8,7 +8,9 @@ mod hull;
 mod overhang;
 mod pose;
 
-pub use overhang::{Overhang, OverhangEvaluator, OverhangOptions, overhang_area};
+pub use overhang::{
+    Overhang, OverhangEvaluator, OverhangOptions, overhang_area, overhanging_faces,
+};
 pub use pose::{Pose, PoseError, PoseMode, PoseOptions, best_pose, place_on_bed};
 
 #[cfg(test)]

@@ -57,6 +57,29 @@ pub fn overhang_area(mesh: &Mesh, up: DVec3, opts: &OverhangOptions) -> f64 {
     OverhangEvaluator::new(mesh, opts).area(up)
 }
 
+/// Which faces of `mesh` overhang for build direction `up`, face by face: for pictures
+/// and reports, where one direction is asked once.
+pub fn overhanging_faces(mesh: &Mesh, up: DVec3, opts: &OverhangOptions) -> Vec<bool> {
+    let up = up.normalize_or(DVec3::Z);
+    let low = mesh
+        .faces()
+        .iter()
+        .flatten()
+        .map(|&i| mesh.vertices()[i as usize].dot(up))
+        .fold(f64::INFINITY, f64::min);
+    let cos_critical = opts.critical_angle_deg.to_radians().cos();
+    (0..mesh.face_count())
+        .map(|f| {
+            let c = mesh.face_cross(f);
+            let down = c.length() > 0.0 && c.normalize().dot(up) < -cos_critical;
+            down && !mesh
+                .triangle(f)
+                .iter()
+                .all(|p| p.dot(up) - low <= opts.bed_tolerance_mm)
+        })
+        .collect()
+}
+
 /// Per-mesh precomputation that answers overhang queries for many directions quickly.
 ///
 /// Faces are sorted into bins by normal direction (a cube map), each bin with the cone

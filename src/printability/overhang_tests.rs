@@ -299,3 +299,22 @@ proptest! {
         prop_assert!((fast - naive_overhang(m, up, &opts)).abs() <= 1e-9);
     }
 }
+
+#[test]
+fn the_faces_flagged_one_by_one_add_up_to_the_evaluators_area() {
+    let mesh = load("decimated/bunny_10pct.stl");
+    let opts = OverhangOptions::default();
+    let evaluator = OverhangEvaluator::new(&mesh, &opts);
+    for up in [DVec3::Z, DVec3::new(0.3, -0.5, 0.8), -DVec3::X] {
+        let flagged = overhanging_faces(&mesh, up, &opts);
+        let sum: f64 = (0..mesh.face_count())
+            .filter(|&f| flagged[f])
+            .map(|f| 0.5 * mesh.face_cross(f).length())
+            .sum();
+        let want = evaluator.area(up);
+        assert!(
+            (sum - want).abs() <= 1e-9 * want.max(1.0),
+            "{sum} vs {want}"
+        );
+    }
+}

@@ -4,7 +4,7 @@ use std::path::Path;
 
 use serde_json::{Value, json};
 
-use super::piece_file;
+use super::{assembly_steps, colour_hex, piece_colour, piece_file, piece_picture};
 use crate::decompose::{DecomposeConfig, Decomposition};
 
 /// Rounds for the record: enough digits for any use, stable text across runs.
@@ -21,9 +21,11 @@ fn vec3(v: glam::DVec3, digits: i32) -> [f64; 3] {
 
 /// The whole record. Keys scripts rely on: `source.{file, triangles, volume_mm3,
 /// overhang_mm2.{as_given, best_pose}}`, `method`, `seed`, `evaluations`, `wall_s`,
-/// `cuts[].{point, normal}`, `pieces[].{id, file, triangles, volume_mm3, overhang_mm2,
-/// to_model, mates[].{piece, cut}}`, `pareto[].{cuts, overhang_mm2, genome}`,
-/// `overhang_mm2`, `reduction`.
+/// `cuts[].{point, normal}`, `pieces[].{id, file, colour, triangles, volume_mm3,
+/// overhang_mm2, size_mm, up, tilt_deg, rests_on, to_model, mates[].{piece, cut}, label,
+/// label_note, picture}`, `steps[].{step, piece, joins[].{piece, cut}}`,
+/// `pareto[].{cuts, overhang_mm2, feasible, chosen, genome}`, `pictures.{model,
+/// exploded}`, `overhang_mm2`, `feasible`, `reduction`. Pieces and cuts count from 1.
 pub fn assembly_json(
     d: &Decomposition,
     model: &str,
@@ -43,15 +45,51 @@ pub fn assembly_json(
         .map(|(i, p)| {
             // Row-major, as people and numpy read matrices.
             let m = p.to_model.transpose().to_cols_array_2d().map(|row| row.map(|x| r(x, 12)));
+            let size = p.placed.aabb().map_or(glam::DVec3::ZERO, |b| b.size());
+            // Tilt against the model's own up, as it was designed and is pictured.
+            let tilt = p.up.angle_between(glam::DVec3::Z).to_degrees();
+            let rests_on = match p.rests_on {
+                Some(cut) => json!({"cut": cut + 1}),
+                None => json!("surface"),
+            };
+            let label = p.label.as_ref().map(|l| {
+                json!({
+                    "text": l.text,
+                    "cut": l.cut + 1,
+                    "height_mm": r(l.height_mm, 2),
+                    "depth_mm": r(l.depth_mm, 3),
+                    "recess_mm3": r(l.recess_mm3, 4),
+                })
+            });
             json!({
                 "id": i + 1,
                 "file": piece_file(model, i),
+                "colour": colour_hex(piece_colour(i)),
                 "triangles": p.placed.face_count(),
                 "volume_mm3": r(p.volume_mm3, 4),
                 "overhang_mm2": r(p.overhang_mm2, 4),
+                "size_mm": vec3(size, 3),
                 "up": vec3(p.up, 9),
+                "tilt_deg": r(tilt, 2),
+                "rests_on": rests_on,
                 "to_model": m,
                 "mates": p.mates.iter().map(|&(piece, cut)| json!({"piece": piece + 1, "cut": cut + 1})).collect::<Vec<_>>(),
+                "label": label,
+                "label_note": p.label_note,
+                "picture": piece_picture(i),
+            })
+        })
+        .collect();
+    let mates: Vec<Vec<(usize, usize)>> = d.pieces.iter().map(|p| p.mates.clone()).collect();
+    let volumes: Vec<f64> = d.pieces.iter().map(|p| p.volume_mm3).collect();
+    let steps: Vec<Value> = assembly_steps(&mates, &volumes)
+        .into_iter()
+        .enumerate()
+        .map(|(k, s)| {
+            json!({
+                "step": k + 1,
+                "piece": s.piece + 1,
+                "joins": s.joins.iter().map(|&(piece, cut)| json!({"piece": piece + 1, "cut": cut + 1})).collect::<Vec<_>>(),
             })
         })
         .collect();
@@ -93,12 +131,15 @@ pub fn assembly_json(
             "min_piece_fraction": config.objective.min_piece_fraction,
             "build_volume_mm": config.objective.pose.build_volume.map(|b| vec3(b, 6)),
             "overhang_tolerance": config.overhang_tolerance,
+            "label_pieces": config.label_pieces,
         },
         "evaluations": d.evaluations,
         "wall_s": r(d.wall_s, 3),
         "cuts": d.cuts.iter().map(|c| json!({"point": vec3(c.point, 9), "normal": vec3(c.normal, 12)})).collect::<Vec<_>>(),
         "pieces": pieces,
+        "steps": steps,
         "pareto": pareto,
+        "pictures": {"model": super::MODEL_PICTURE, "exploded": super::EXPLODED_PICTURE},
         "overhang_mm2": r(d.overhang_mm2, 4),
         "feasible": d.feasible,
         "reduction": r(reduction, 6),

@@ -4,10 +4,19 @@
 //! Knows nothing of the search's internals: it reads a finished [`Decomposition`].
 
 mod json;
+mod pictures;
+mod render;
+mod sheet;
+mod steps;
 
 use std::path::{Path, PathBuf};
 
 pub use json::assembly_json;
+pub use pictures::{
+    PICTURE_SIZE, PictureOptions, Pictures, colour_hex, piece_colour, render_pictures,
+};
+pub use sheet::assembly_html;
+pub use steps::{Step, assembly_steps};
 
 use crate::decompose::{DecomposeConfig, Decomposition};
 use crate::mesh::write_stl;
@@ -18,6 +27,9 @@ pub enum ReportError {
     /// The result folder exists and replacing it was not asked for.
     #[error("{} already exists (pass --force to replace it)", .0.display())]
     Exists(PathBuf),
+    /// A picture could not be drawn.
+    #[error("cannot draw the assembly pictures: {0}")]
+    Picture(String),
     /// A file or folder could not be written.
     #[error("cannot write {}: {source}", path.display())]
     Io {
@@ -33,6 +45,16 @@ fn io(path: &Path) -> impl FnOnce(std::io::Error) -> ReportError + '_ {
         path: path.to_path_buf(),
         source,
     }
+}
+
+/// The picture of the whole model, relative to the result folder.
+const MODEL_PICTURE: &str = "pictures/model.png";
+/// The exploded view, relative to the result folder.
+const EXPLODED_PICTURE: &str = "pictures/exploded.png";
+
+/// The relative path of piece `i`'s picture (0-based) inside a result folder.
+pub fn piece_picture(i: usize) -> String {
+    format!("pictures/piece-{:02}.png", i + 1)
 }
 
 /// The relative path of piece `i` (0-based) inside a result folder.
@@ -98,9 +120,36 @@ fn fill(
         let path = dir.join(piece_file(model, i));
         write_stl(&path, &p.placed).map_err(io(&path))?;
     }
+    let pictures = render_pictures(
+        d,
+        &PictureOptions {
+            size: PICTURE_SIZE,
+            overhang: config.objective.pose.overhang,
+            bed: config.objective.pose.build_volume,
+        },
+    )
+    .map_err(ReportError::Picture)?;
+    let folder = dir.join("pictures");
+    std::fs::create_dir_all(&folder).map_err(io(&folder))?;
+    let named = [
+        (MODEL_PICTURE.to_owned(), &pictures.model),
+        (EXPLODED_PICTURE.to_owned(), &pictures.exploded),
+    ];
+    let pieces = pictures
+        .pieces
+        .iter()
+        .enumerate()
+        .map(|(i, png)| (piece_picture(i), png));
+    for (name, png) in named.into_iter().chain(pieces) {
+        let path = dir.join(name);
+        std::fs::write(&path, png).map_err(io(&path))?;
+    }
+    // The sheet is drawn from the record alone, so the two can never disagree.
     let json = assembly_json(d, model, source_file, config);
     let path = dir.join("assembly.json");
     let text = serde_json::to_string_pretty(&json).unwrap_or_default() + "\n";
     std::fs::write(&path, text).map_err(io(&path))?;
+    let path = dir.join("assembly.html");
+    std::fs::write(&path, assembly_html(&json)).map_err(io(&path))?;
     Ok(())
 }

@@ -20,6 +20,9 @@ fn quick(method: Method, seed: u64) -> DecomposeConfig {
     c.search.generations = 20;
     c.search.max_cuts = 3;
     c.simplify = 1.0;
+    // Known answers are the search's: an engraved number adds its own overhang (a
+    // recess in a bed face is a bridge), tested with the labels.
+    c.label_pieces = false;
     c
 }
 
@@ -30,6 +33,7 @@ fn full(method: Method, seed: u64, max_cuts: usize) -> DecomposeConfig {
     c.search.seed = seed;
     c.search.max_cuts = max_cuts;
     c.simplify = 1.0;
+    c.label_pieces = false;
     c
 }
 

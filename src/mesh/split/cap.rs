@@ -33,7 +33,7 @@ struct Loop {
 
 /// Triangulates the section bounded by `open` (directed edges, counter-clockwise around
 /// material seen from `+n`). Returned triangles face `+n`.
-pub(super) fn triangulate(
+pub(crate) fn triangulate(
     open: &[(u32, u32)],
     n: DVec3,
     position: &impl Fn(u32) -> DVec3,

@@ -21,6 +21,7 @@ use super::components::solid_components;
 use super::{FaceOrigin, Mesh, connected_components};
 
 pub use cap::CapError;
+pub(crate) use cap::triangulate as triangulate_section;
 
 /// An oriented plane: the points `p` with `normal · (p − point) = 0`.
 #[derive(Clone, Copy, Debug, PartialEq)]

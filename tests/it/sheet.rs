@@ -1,0 +1,188 @@
+use std::path::Path;
+
+use assert_cmd::Command;
+use cleave::decompose::{DecomposeConfig, apply_genome};
+use cleave::mesh::{Mesh, check_closed, read_stl};
+use cleave::search::genome_from_genes;
+use serde_json::Value;
+
+use crate::browser::{check_page, chromium};
+use crate::util::{sample, solid};
+
+/// Three cuts through the sample: pieces with one, two and three cut faces.
+const THREE_CUTS: &str = "0.5,0.5,0.45,0,0, 0.5,0.3,0.5,0.5,0, 0.65,0.5,0.5,0,0.5";
+
+fn cleave() -> Command {
+    Command::cargo_bin("cleave").unwrap()
+}
+
+fn record(dir: &Path) -> Value {
+    serde_json::from_str(&std::fs::read_to_string(dir.join("assembly.json")).unwrap()).unwrap()
+}
+
+#[test]
+fn the_sample_sheet_loads_in_a_real_browser_with_every_picture() {
+    let Some(browser) = chromium() else { return };
+    let dir = tempfile::tempdir().unwrap();
+    cleave()
+        .arg("decompose")
+        .arg("--out")
+        .arg(dir.path())
+        .assert()
+        .success();
+    let result = dir.path().join("bunny_10pct");
+    let v = record(&result);
+    // Every picture the record names is there, and the sheet names each one.
+    let html = std::fs::read_to_string(result.join("assembly.html")).unwrap();
+    let mut pictures = vec![
+        v["pictures"]["model"].clone(),
+        v["pictures"]["exploded"].clone(),
+    ];
+    pictures.extend(
+        v["pieces"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|p| p["picture"].clone()),
+    );
+    for p in &pictures {
+        let p = p.as_str().unwrap();
+        let bytes = std::fs::read(result.join(p)).unwrap();
+        assert!(bytes.starts_with(b"\x89PNG"), "{p} is not a PNG");
+        assert!(
+            html.contains(&format!("src=\"{p}\"")),
+            "the sheet does not show {p}"
+        );
+    }
+    let page = check_page(&browser, &result.join("assembly.html")).unwrap();
+    assert!(
+        page.is_clean(),
+        "{:?} {:?} {:?}",
+        page.console_errors,
+        page.failed_loads,
+        page.broken_images
+    );
+    assert!(page.screenshot_png.starts_with(b"\x89PNG"));
+    let shot = Path::new(env!("CARGO_TARGET_TMPDIR")).join("sample-assembly-sheet.png");
+    std::fs::write(&shot, &page.screenshot_png).unwrap();
+    eprintln!("screenshot: {}", shot.display());
+}
+
+#[test]
+fn steps_join_every_piece_once_across_shared_cut_faces() {
+    let dir = tempfile::tempdir().unwrap();
+    cleave()
+        .arg("apply")
+        .arg(sample())
+        .args(["--genome", THREE_CUTS, "--out"])
+        .arg(dir.path())
+        .assert()
+        .success();
+    let v = record(&dir.path().join("bunny_10pct"));
+    let pieces = v["pieces"].as_array().unwrap();
+    assert!(pieces.len() >= 4, "{} pieces", pieces.len());
+    let steps = v["steps"].as_array().unwrap();
+    assert_eq!(steps.len(), pieces.len());
+    let mut placed: Vec<u64> = Vec::new();
+    for (k, s) in steps.iter().enumerate() {
+        let piece = s["piece"].as_u64().unwrap();
+        assert!(!placed.contains(&piece), "piece {piece} placed twice");
+        let mates = &pieces[piece as usize - 1]["mates"];
+        let joins = s["joins"].as_array().unwrap();
+        // The first step starts the assembly; every later one joins what is built.
+        assert_eq!(joins.is_empty(), k == 0, "step {}", k + 1);
+        for j in joins {
+            assert!(placed.contains(&j["piece"].as_u64().unwrap()));
+            assert!(
+                mates.as_array().unwrap().contains(j),
+                "{j} is not a mate of {piece}"
+            );
+        }
+        placed.push(piece);
+    }
+}
+
+/// Every piece, engraved and plain, cut by the same genome.
+fn labelled_and_plain(
+    model: &Mesh,
+    genes: &[f64],
+) -> (
+    cleave::decompose::Decomposition,
+    cleave::decompose::Decomposition,
+) {
+    let genome = genome_from_genes(genes);
+    let mut config = DecomposeConfig {
+        simplify: 1.0,
+        ..DecomposeConfig::default()
+    };
+    let labelled = apply_genome(model, &genome, &config).unwrap();
+    config.label_pieces = false;
+    let plain = apply_genome(model, &genome, &config).unwrap();
+    (labelled, plain)
+}
+
+#[test]
+fn engraved_numbers_keep_pieces_closed_and_take_only_their_recess() {
+    let sample = cleave::mesh::into_solid(read_stl(&sample()).unwrap().mesh).unwrap();
+    let genes: Vec<f64> = THREE_CUTS
+        .split(',')
+        .map(|g| g.trim().parse().unwrap())
+        .collect();
+    let mut cases = vec![("sample", sample, genes)];
+    // A model with holes: its cut faces are rings.
+    if let Some(fertility) = solid("decimated/fertility_10pct.stl") {
+        cases.push((
+            "fertility",
+            fertility,
+            vec![0.5, 0.5, 0.5, 0.47, 0.95, 0.5, 0.5, 0.3, 0.0, 0.0],
+        ));
+    }
+    for (name, model, genes) in cases {
+        let (labelled, plain) = labelled_and_plain(&model, &genes);
+        assert_eq!(labelled.pieces.len(), plain.pieces.len());
+        let mut engraved = 0;
+        for (i, (l, p)) in labelled.pieces.iter().zip(&plain.pieces).enumerate() {
+            check_closed(&l.placed).unwrap_or_else(|e| panic!("{name} piece {}: {e}", i + 1));
+            let removed = p.volume_mm3 - l.volume_mm3;
+            match &l.label {
+                Some(label) => {
+                    engraved += 1;
+                    assert_eq!(label.text, (i + 1).to_string());
+                    let recess = label.recess_mm3;
+                    assert!(
+                        recess > 0.0 && (removed - recess).abs() <= 1e-6 * p.volume_mm3,
+                        "{name} {i}: {removed} vs {recess}"
+                    );
+                    // The recess is as deep as asked, and no more than the glyph box.
+                    let box_volume = label.height_mm
+                        * label.height_mm
+                        * cleave::glyph::text_width(&label.text)
+                        * label.depth_mm;
+                    assert!(recess <= box_volume, "{name} {i}: {recess} > {box_volume}");
+                    assert!(
+                        l.overhang_mm2 >= p.overhang_mm2 - 1e-9,
+                        "a recess cannot remove overhang"
+                    );
+                }
+                None => {
+                    assert!(
+                        l.label_note.is_some(),
+                        "{name} piece {}: no label and no reason",
+                        i + 1
+                    );
+                    assert_eq!(removed, 0.0);
+                }
+            }
+        }
+        assert!(
+            engraved >= labelled.pieces.len() / 2,
+            "{name}: only {engraved} of {} engraved",
+            labelled.pieces.len()
+        );
+        let total: f64 = labelled.pieces.iter().map(|p| p.overhang_mm2).sum();
+        assert!(
+            (total - labelled.overhang_mm2).abs() < 1e-9,
+            "the reported overhang counts the labels"
+        );
+    }
+}
