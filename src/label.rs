@@ -3,8 +3,8 @@
 //!
 //! Which face: a cut face that does not rest on the bed and does not overhang (a recess
 //! there prints like the face itself), else an overhanging one, else the bed face (the
-//! recess then bridges). Among equals the roomiest wins. The number is as large as the
-//! face allows, up to [`LabelOptions::max_height_mm`].
+//! recess then bridges, and the number is kept small). Among equals the roomiest wins.
+//! The number is as large as the face allows, up to [`LabelOptions::max_height_mm`].
 
 use glam::DVec3;
 
@@ -20,6 +20,9 @@ pub struct LabelOptions {
     pub min_height_mm: f64,
     /// Largest digit height (mm).
     pub max_height_mm: f64,
+    /// Largest digit height in a face that rests on the bed (mm): there the recess is
+    /// a bridge and counts as overhang, so it is kept small.
+    pub max_bed_height_mm: f64,
     /// Clear space kept between the number and the face's edges (mm).
     pub margin_mm: f64,
     /// Material left behind the recess floor at least (mm).
@@ -32,6 +35,7 @@ impl Default for LabelOptions {
             depth_mm: 0.4,
             min_height_mm: 4.0,
             max_height_mm: 12.0,
+            max_bed_height_mm: 6.0,
             margin_mm: 1.5,
             backing_mm: 0.8,
         }
@@ -125,8 +129,13 @@ pub fn engrave_label(
     let width = glyph::text_width(text);
     let min_radius = fitting_radius(width, options.min_height_mm, options.margin_mm);
     let mut refused = None;
-    for (_, radius, cap, region, centre) in &candidates {
-        let height = fitting_height(width, *radius, options.margin_mm).min(options.max_height_mm);
+    for (class, radius, cap, region, centre) in &candidates {
+        let max = if *class == 2 {
+            options.max_bed_height_mm
+        } else {
+            options.max_height_mm
+        };
+        let height = fitting_height(width, *radius, options.margin_mm).min(max);
         if height < options.min_height_mm {
             continue;
         }

@@ -2,7 +2,9 @@
 //! print-ready pieces.
 
 use std::io::{IsTerminal, Write};
+use std::num::NonZeroUsize;
 use std::path::{Path, PathBuf};
+use std::process::ExitCode;
 
 use anyhow::Context;
 use clap::Args;
@@ -13,6 +15,7 @@ use cleave::search::{CutGenome, Method, Progress, genome_from_genes};
 use glam::DVec3;
 use serde_json::json;
 
+use super::batch::{self, BatchOptions};
 use super::{PrintArgs, load_solid, parse_vec3, print_json};
 
 /// The bundled sample, so `cleave decompose` works from any folder.
@@ -41,7 +44,8 @@ pub(crate) struct JobArgs {
     /// Replace an existing result folder.
     #[arg(long)]
     force: bool,
-    /// Print assembly.json on stdout instead of a summary.
+    /// Print assembly.json on stdout instead of a summary (`decompose` on several
+    /// models: one JSON object a line for each, then a summary object).
     #[arg(long)]
     json: bool,
     #[command(flatten)]
@@ -74,8 +78,10 @@ impl JobArgs {
 /// Arguments of `cleave decompose`.
 #[derive(Args)]
 pub(crate) struct DecomposeArgs {
-    /// The STL file; without one, the bundled sample (the Stanford Bunny at 10 %).
-    model: Option<PathBuf>,
+    /// STL files, or folders standing for every `*.stl` directly inside; without any,
+    /// the bundled sample (the Stanford Bunny at 10 %).
+    #[arg(value_name = "MODEL")]
+    models: Vec<PathBuf>,
     /// The optimiser.
     #[arg(long, value_enum, default_value = "moga")]
     method: MethodArg,
@@ -99,6 +105,10 @@ pub(crate) struct DecomposeArgs {
     /// cuts are no better than k − 1 (the default seeds, restarts and tries every k).
     #[arg(long)]
     cmaes_paper: bool,
+    /// Models to decompose at once when given several (each search already uses
+    /// every core).
+    #[arg(long, default_value_t = NonZeroUsize::MIN, value_name = "N")]
+    jobs: NonZeroUsize,
     #[command(flatten)]
     job: JobArgs,
 }
@@ -143,12 +153,33 @@ fn load(model: Option<&Path>) -> anyhow::Result<(Mesh, PathBuf)> {
     }
 }
 
-fn model_name(path: &Path) -> String {
+/// The model's result folder name: its file stem.
+pub(crate) fn model_name(path: &Path) -> String {
     path.file_stem()
         .map_or_else(|| "model".into(), |s| s.to_string_lossy().into_owned())
 }
 
-pub(crate) fn run_decompose(args: DecomposeArgs) -> anyhow::Result<()> {
+/// Runs `cleave decompose`: one model (or the sample) as before, or a batch when given
+/// several models or a folder.
+pub(crate) fn run_decompose(args: DecomposeArgs) -> anyhow::Result<ExitCode> {
+    let config = search_config(&args)?;
+    match args.models.as_slice() {
+        [] => run_single(&args, config, None).map(|()| ExitCode::SUCCESS),
+        [one] if !one.is_dir() => run_single(&args, config, Some(one)).map(|()| ExitCode::SUCCESS),
+        paths => {
+            let inputs = batch::collect_inputs(paths)?;
+            let opts = BatchOptions {
+                out: args.job.out.clone().unwrap_or_else(|| PathBuf::from("out")),
+                force: args.job.force,
+                json: args.job.json,
+                jobs: args.jobs,
+            };
+            Ok(batch::run(&inputs, &config, &opts))
+        }
+    }
+}
+
+fn search_config(args: &DecomposeArgs) -> anyhow::Result<DecomposeConfig> {
     let mut config = args.job.config()?;
     config.search.method = match args.method {
         MethodArg::Moga => Method::Moga,
@@ -160,7 +191,15 @@ pub(crate) fn run_decompose(args: DecomposeArgs) -> anyhow::Result<()> {
     config.search.population = args.population.max(4);
     config.overhang_tolerance = args.overhang_tolerance.max(0.0);
     config.search.cmaes_seeded = !args.cmaes_paper;
-    let (mesh, path) = load(args.model.as_deref())?;
+    Ok(config)
+}
+
+fn run_single(
+    args: &DecomposeArgs,
+    config: DecomposeConfig,
+    model: Option<&Path>,
+) -> anyhow::Result<()> {
+    let (mesh, path) = load(model)?;
     let name = model_name(&path);
     let out = args.job.out.clone().unwrap_or_else(|| PathBuf::from("out"));
     refuse_existing(&out, args.job.force, &name)?;

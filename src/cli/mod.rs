@@ -1,10 +1,13 @@
 //! Argument parsing and the subcommands.
 
+mod batch;
 mod bench;
+mod check_config;
 mod cut;
 mod decompose;
 mod inspect;
 mod orient;
+mod watch;
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -37,6 +40,10 @@ enum Command {
     Apply(decompose::ApplyArgs),
     /// Measure the speed of the geometry core on one or more models.
     Bench(bench::BenchArgs),
+    /// Read and validate a daemon configuration file (see config/cleave.toml).
+    CheckConfig(check_config::CheckConfigArgs),
+    /// Run the daemon: every STL dropped into ROOT/inbox comes out in ROOT/outbox.
+    Watch(watch::WatchArgs),
 }
 
 /// Settings of the overhang rule and pose search shared by several subcommands.
@@ -89,16 +96,20 @@ pub fn main() -> ExitCode {
             };
         }
     };
+    let done = |r: anyhow::Result<()>| r.map(|()| ExitCode::SUCCESS);
     let result = match cli.command {
-        Command::Inspect(a) => inspect::run(a),
-        Command::Orient(a) => orient::run(a),
-        Command::Cut(a) => cut::run(a),
+        Command::Inspect(a) => done(inspect::run(a)),
+        Command::Orient(a) => done(orient::run(a)),
+        Command::Cut(a) => done(cut::run(a)),
+        // A batch reports each model itself and exits 1 when any failed.
         Command::Decompose(a) => decompose::run_decompose(a),
-        Command::Apply(a) => decompose::run_apply(a),
-        Command::Bench(a) => bench::run(a),
+        Command::Apply(a) => done(decompose::run_apply(a)),
+        Command::Bench(a) => done(bench::run(a)),
+        Command::CheckConfig(a) => done(check_config::run(a)),
+        Command::Watch(a) => done(watch::run(a)),
     };
     match result {
-        Ok(()) => ExitCode::SUCCESS,
+        Ok(code) => code,
         Err(e) => {
             // A closed pipe (`cleave inspect x | head`) is not a failure.
             if e.chain().any(|c| {

@@ -3,10 +3,16 @@
 /// Shared test meshes and helpers.
 mod util;
 
+/// `cleave decompose` on several models: folders, result names, failures, JSON lines.
+mod batch;
 /// Real headless chromium: console errors, failed loads, broken images, screenshots.
 mod browser;
 /// The `cleave` binary: inspect, orient, cut, exit codes, bad input.
 mod cli;
+/// `cleave check-config`: the example configuration, broken files.
+mod config;
+/// The daemon on real folders: dropping, slow writers, broken files, kills, many files.
+mod daemon;
 /// Decomposition end to end: known answers, reassembly, determinism, build volume.
 mod decompose;
 /// Geometry invariants on the real meshes: cuts stay closed, volumes add up, known answers.

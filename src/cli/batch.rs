@@ -1,0 +1,365 @@
+//! `cleave decompose` on several models: finds the inputs, names their result folders,
+//! runs them one after another (or a few at once) and reports each as it finishes.
+//!
+//! Knows nothing of the search: each model goes through [`decompose`] and
+//! [`write_result`] as a single model does. One model failing never stops the others.
+
+use std::collections::HashSet;
+use std::io::{IsTerminal, Write};
+use std::num::NonZeroUsize;
+use std::panic::{AssertUnwindSafe, catch_unwind};
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::mpsc;
+use std::time::Instant;
+
+use anyhow::Context;
+use cleave::decompose::{DecomposeConfig, decompose};
+use cleave::mesh::{into_solid, read_stl};
+use cleave::report::{ReportError, write_result};
+use cleave::search::Progress;
+use serde_json::json;
+
+use super::decompose::model_name;
+use super::round;
+
+/// One model of a batch and the name of its result folder (`out/<name>/`).
+#[derive(Debug)]
+pub(crate) struct Input {
+    pub path: PathBuf,
+    pub name: String,
+}
+
+/// Turns the command line's paths into the models to run, in order: a folder stands
+/// for its model files (see [`is_model_name`]) sorted by name, anything else for itself
+/// (a missing or unreadable file then fails as that model's result).
+///
+/// A folder without a model file is an error for the whole run: it is almost always a
+/// wrong path, and nothing has been started yet.
+pub(crate) fn collect_inputs(paths: &[PathBuf]) -> anyhow::Result<Vec<Input>> {
+    let mut models = Vec::new();
+    for path in paths {
+        if path.is_dir() {
+            let found = models_in(path)?;
+            if found.is_empty() {
+                anyhow::bail!("{}: no STL files (*.stl) in this folder", path.display());
+            }
+            models.extend(found);
+        } else {
+            models.push(path.clone());
+        }
+    }
+    Ok(name_inputs(models))
+}
+
+fn models_in(dir: &Path) -> anyhow::Result<Vec<PathBuf>> {
+    let cannot = || format!("cannot read the folder {}", dir.display());
+    let mut found = Vec::new();
+    for entry in std::fs::read_dir(dir).with_context(cannot)? {
+        let entry = entry.with_context(cannot)?;
+        let path = entry.path();
+        if is_model_name(&entry.file_name().to_string_lossy()) && path.is_file() {
+            found.push(path);
+        }
+    }
+    found.sort_by(|a, b| a.file_name().cmp(&b.file_name()));
+    Ok(found)
+}
+
+/// Whether a file found in a folder is a model: `*.stl` in any letter case, and neither
+/// hidden (`.x.stl`) nor a temporary name a download or an editor leaves behind
+/// (`~x.stl`, `*.part`, `*.tmp`, `*.crdownload`), which may still be growing.
+fn is_model_name(name: &str) -> bool {
+    let lower = name.to_lowercase();
+    let temporary = name.starts_with('~')
+        || [".part", ".tmp", ".crdownload"]
+            .iter()
+            .any(|s| lower.ends_with(s));
+    !name.starts_with('.') && !temporary && lower.ends_with(".stl")
+}
+
+/// Gives every model a result folder of its own: its file stem, or, for a stem an
+/// earlier input already has, the stem with the first free suffix `-2`, `-3`, ….
+///
+/// Names are compared ignoring case, since the output may sit on a case-insensitive
+/// file system, and a suffixed name never takes another input's own stem, so each
+/// model's folder is the same on every run with the same inputs (and a rerun finds its
+/// earlier results rather than writing `-3`).
+fn name_inputs(paths: Vec<PathBuf>) -> Vec<Input> {
+    let stems: Vec<String> = paths.iter().map(|p| model_name(p)).collect();
+    let own: HashSet<String> = stems.iter().map(|s| s.to_lowercase()).collect();
+    let mut used = HashSet::new();
+    paths
+        .into_iter()
+        .zip(stems)
+        .map(|(path, stem)| {
+            let mut name = stem.clone();
+            let mut k = 2;
+            while used.contains(&name.to_lowercase())
+                || (name != stem && own.contains(&name.to_lowercase()))
+            {
+                name = format!("{stem}-{k}");
+                k += 1;
+            }
+            used.insert(name.to_lowercase());
+            Input { path, name }
+        })
+        .collect()
+}
+
+/// How a batch runs and reports.
+pub(crate) struct BatchOptions {
+    /// Results go to `out/<name>/`.
+    pub out: PathBuf,
+    /// Replace an existing result of the same name.
+    pub force: bool,
+    /// One JSON object a line instead of text lines.
+    pub json: bool,
+    /// Models run at once.
+    pub jobs: NonZeroUsize,
+}
+
+/// A model's finished result, as its report line tells it.
+struct Done {
+    dir: PathBuf,
+    cuts: usize,
+    pieces: usize,
+    overhang_before_mm2: f64,
+    overhang_after_mm2: f64,
+    feasible: bool,
+    wall_s: f64,
+}
+
+/// What a worker tells the reporting thread.
+enum Event {
+    Progress(usize, Progress),
+    Finished(usize, Result<Done, String>),
+}
+
+/// Runs every model and prints one line for each as it finishes, then a summary.
+/// Fails (exit 1) when any model failed; every good result is written regardless.
+///
+/// `jobs` workers take the next model in turn. Each search spreads over the shared
+/// rayon pool, so one job already uses every core; more help when the serial parts
+/// (loading, cutting the full mesh, pictures) are a large share. Only this thread
+/// prints, so lines never interleave.
+pub(crate) fn run(inputs: &[Input], config: &DecomposeConfig, opts: &BatchOptions) -> ExitCode {
+    let start = Instant::now();
+    let show = std::io::stderr().is_terminal() && !opts.json;
+    let next = AtomicUsize::new(0);
+    let (tx, rx) = mpsc::channel();
+    let mut failed = 0;
+    std::thread::scope(|s| {
+        for _ in 0..opts.jobs.get().min(inputs.len()) {
+            let tx = tx.clone();
+            let next = &next;
+            s.spawn(move || {
+                loop {
+                    let i = next.fetch_add(1, Ordering::Relaxed);
+                    let Some(input) = inputs.get(i) else { break };
+                    let mut progress = |p| {
+                        if show {
+                            let _ = tx.send(Event::Progress(i, p));
+                        }
+                    };
+                    // A bug met by one model must not take the others' results with it.
+                    let outcome = catch_unwind(AssertUnwindSafe(|| {
+                        run_one(input, config, opts, &mut progress)
+                    }))
+                    .unwrap_or_else(|panic| {
+                        Err(format!("internal error: {}", panic_message(&*panic)))
+                    });
+                    let _ = tx.send(Event::Finished(i, outcome));
+                }
+            });
+        }
+        drop(tx);
+        let mut status_line = false;
+        for event in rx {
+            match event {
+                Event::Progress(i, p) => {
+                    let best = p
+                        .best_overhang_mm2
+                        .map_or("-".into(), |b| format!("{b:.1} mm²"));
+                    eprint!(
+                        "\r\x1b[K{}: generation {}/{}  evaluations {}  best overhang {best}",
+                        inputs[i].path.display(),
+                        p.generation,
+                        p.planned,
+                        p.evaluations
+                    );
+                    let _ = std::io::stderr().flush();
+                    status_line = true;
+                }
+                Event::Finished(i, outcome) => {
+                    if std::mem::take(&mut status_line) {
+                        eprint!("\r\x1b[K");
+                    }
+                    failed += usize::from(outcome.is_err());
+                    let line = if opts.json {
+                        json_line(&inputs[i].path, &outcome)
+                    } else {
+                        text_line(&inputs[i].path, &outcome)
+                    };
+                    say(&line);
+                }
+            }
+        }
+    });
+    let n = inputs.len();
+    let wall_s = start.elapsed().as_secs_f64();
+    say(&if opts.json {
+        json!({"summary": {"models": n, "ok": n - failed, "failed": failed, "wall_s": round(wall_s, 2)}})
+            .to_string()
+    } else {
+        format!(
+            "{n} model{}: {} ok, {failed} failed, {wall_s:.1} s",
+            plural(n),
+            n - failed
+        )
+    });
+    if failed == 0 {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::from(1)
+    }
+}
+
+/// Prints a result line on stdout. A reader that went away (`| head`) must not stop the
+/// batch: the results on disk are what it is for, so a failed write is ignored.
+fn say(line: &str) {
+    let _ = writeln!(std::io::stdout().lock(), "{line}");
+}
+
+/// Loads, searches and writes one model; the error is one line without the path (the
+/// report line names the model).
+fn run_one(
+    input: &Input,
+    config: &DecomposeConfig,
+    opts: &BatchOptions,
+    progress: &mut dyn FnMut(Progress),
+) -> Result<Done, String> {
+    let start = Instant::now();
+    // Checked before the search so a rerun without --force fails at once.
+    let target = opts.out.join(&input.name);
+    if target.exists() && !opts.force {
+        return Err(ReportError::Exists(target).to_string());
+    }
+    let file = read_stl(&input.path).map_err(|e| e.kind.to_string())?;
+    let mesh = into_solid(file.mesh).map_err(|e| e.to_string())?;
+    let d = decompose(&mesh, config, progress).map_err(|e| e.to_string())?;
+    let dir = write_result(&opts.out, &input.name, &input.path, &d, config, opts.force)
+        .map_err(|e| e.to_string())?;
+    Ok(Done {
+        dir,
+        cuts: d.cuts.len(),
+        pieces: d.pieces.len(),
+        overhang_before_mm2: d.source.overhang_best_pose_mm2,
+        overhang_after_mm2: d.overhang_mm2,
+        feasible: d.feasible,
+        wall_s: start.elapsed().as_secs_f64(),
+    })
+}
+
+fn text_line(path: &Path, outcome: &Result<Done, String>) -> String {
+    match outcome {
+        Ok(d) => format!(
+            "ok  {} → {}  ({} cut{}, {} piece{}, overhang {:.0} → {:.0} mm²{}, {:.1} s)",
+            path.display(),
+            d.dir.display(),
+            d.cuts,
+            plural(d.cuts),
+            d.pieces,
+            plural(d.pieces),
+            d.overhang_before_mm2,
+            d.overhang_after_mm2,
+            if d.feasible { "" } else { ", infeasible" },
+            d.wall_s
+        ),
+        Err(reason) => format!("FAIL {}: {}", path.display(), one_line(reason)),
+    }
+}
+
+fn json_line(path: &Path, outcome: &Result<Done, String>) -> String {
+    let model = path.display().to_string();
+    match outcome {
+        Ok(d) => json!({
+            "model": model,
+            "ok": true,
+            "out": d.dir.display().to_string(),
+            "cuts": d.cuts,
+            "pieces": d.pieces,
+            "overhang_before_mm2": round(d.overhang_before_mm2, 1),
+            "overhang_after_mm2": round(d.overhang_after_mm2, 1),
+            "feasible": d.feasible,
+            "wall_s": round(d.wall_s, 2),
+        }),
+        Err(reason) => json!({"model": model, "ok": false, "error": one_line(reason)}),
+    }
+    .to_string()
+}
+
+fn plural(n: usize) -> &'static str {
+    if n == 1 { "" } else { "s" }
+}
+
+fn one_line(s: &str) -> String {
+    s.split_whitespace().collect::<Vec<_>>().join(" ")
+}
+
+fn panic_message(panic: &(dyn std::any::Any + Send)) -> &str {
+    panic
+        .downcast_ref::<&str>()
+        .copied()
+        .or_else(|| panic.downcast_ref::<String>().map(String::as_str))
+        .unwrap_or("a panic")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn only_visible_finished_stl_files_are_models() {
+        for name in ["a.stl", "B.STL", "c.Stl", "d e.stl"] {
+            assert!(is_model_name(name), "{name}");
+        }
+        for name in [
+            ".a.stl",
+            "~a.stl",
+            "a.stl.part",
+            "a.stl.tmp",
+            "a.stl.crdownload",
+            "a.STL.PART",
+            "a.obj",
+            "stl",
+            "a.stl.txt",
+        ] {
+            assert!(!is_model_name(name), "{name}");
+        }
+    }
+
+    fn names(paths: &[&str]) -> Vec<String> {
+        name_inputs(paths.iter().map(PathBuf::from).collect())
+            .into_iter()
+            .map(|i| i.name)
+            .collect()
+    }
+
+    #[test]
+    fn a_repeated_stem_gets_the_first_free_suffix() {
+        assert_eq!(names(&["a/x.stl", "b/x.stl"]), ["x", "x-2"]);
+        assert_eq!(
+            names(&["a/x.stl", "b/x.stl", "c/X.STL"]),
+            ["x", "x-2", "X-3"]
+        );
+        // Another input's own stem is never taken by a suffix.
+        assert_eq!(
+            names(&["a/x.stl", "b/x.stl", "x-2.stl"]),
+            ["x", "x-3", "x-2"]
+        );
+        assert_eq!(names(&["x-2.stl", "x.stl", "b/x.stl"]), ["x-2", "x", "x-3"]);
+        assert_eq!(names(&["a.stl", "b.stl"]), ["a", "b"]);
+    }
+}

@@ -1,0 +1,401 @@
+//! One job's life: claimed from the inbox into `work/<id>/`, computed there, published
+//! into `outbox/` by one rename, the original moved to `done/` (or `failed/` with the
+//! reason), the work folder removed.
+//!
+//! A work folder holds the input under its own name, `out/` while a result is being
+//! built, and the marker `.published` once the result has been handed over. Each step
+//! is a rename, and [`recover`] reads from what is there which step a crash interrupted:
+//!
+//! | in `work/<id>/`                     | meaning                     | on restart         |
+//! |-------------------------------------|-----------------------------|--------------------|
+//! | input, no complete result           | computing (or not started)  | redo               |
+//! | input, `out/<model>/` complete      | computed, not yet published | publish, finish    |
+//! | `.published`, `out/` empty          | published                   | finish             |
+//! | nothing of the above                | nothing left to do          | remove the folder  |
+
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::time::Instant;
+
+use super::config::Config;
+use super::folders::{FolderError, Folders, at, free_name, move_into, write_atomic};
+use crate::decompose::decompose;
+use crate::mesh::{into_solid, parse_stl};
+use crate::report::write_result;
+use crate::search::Progress;
+
+/// The marker left once a result is in the outbox.
+const PUBLISHED: &str = ".published";
+/// The folder a result is built in.
+const OUT: &str = "out";
+
+/// A claimed job.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Job {
+    /// Its id, which is also its folder's name in `work/`.
+    pub id: String,
+    /// Its folder.
+    pub dir: PathBuf,
+    /// The file's name as dropped.
+    pub name: String,
+}
+
+impl Job {
+    /// The input file inside the work folder.
+    pub fn input(&self) -> PathBuf {
+        self.dir.join(&self.name)
+    }
+
+    /// The model's name: the file name without its extension.
+    pub fn model(&self) -> String {
+        Path::new(&self.name)
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_else(|| self.name.clone())
+    }
+}
+
+/// How a job ended.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Outcome {
+    /// The result is in the outbox.
+    Done(Done),
+    /// The input is in `failed/` with its `.error.txt`.
+    Failed {
+        /// Why, in plain words.
+        reason: String,
+        /// Where the input went.
+        moved_to: PathBuf,
+    },
+}
+
+/// A finished job's facts, for the log and the status file.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Done {
+    /// The result folder in the outbox.
+    pub result: PathBuf,
+    /// Where the original went.
+    pub original: PathBuf,
+    /// Pieces.
+    pub pieces: usize,
+    /// Effective cuts.
+    pub cuts: usize,
+    /// The uncut model's overhang in its best pose (mm²).
+    pub overhang_before_mm2: f64,
+    /// The pieces' overhang (mm²).
+    pub overhang_after_mm2: f64,
+    /// Time the job took (s).
+    pub seconds: f64,
+}
+
+/// A fresh job id: time-ordered, unique within the root.
+fn new_id() -> String {
+    static NEXT: AtomicU64 = AtomicU64::new(0);
+    let secs = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_secs());
+    format!(
+        "{secs}-{}-{}",
+        std::process::id(),
+        NEXT.fetch_add(1, Ordering::Relaxed)
+    )
+}
+
+/// Claims `file` from the inbox by renaming it into a new work folder.
+pub fn claim(folders: &Folders, file: &Path) -> Result<Job, FolderError> {
+    let name = file
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let id = new_id();
+    let dir = folders.work.join(&id);
+    std::fs::create_dir(&dir).map_err(at(&dir))?;
+    if let Err(e) = std::fs::rename(file, dir.join(&name)) {
+        let _ = std::fs::remove_dir(&dir);
+        return Err(at(file)(e));
+    }
+    Ok(Job { id, dir, name })
+}
+
+/// Moves a file that is not a model from the inbox straight to `failed/`.
+pub fn reject(folders: &Folders, file: &Path, reason: &str) -> Result<PathBuf, FolderError> {
+    let name = file
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    file_failure(folders, file, &name, reason)
+}
+
+/// Writes the reason first, then moves the file beside it: a crash in between leaves
+/// the file where it was, to be looked at again.
+fn file_failure(
+    folders: &Folders,
+    file: &Path,
+    name: &str,
+    reason: &str,
+) -> Result<PathBuf, FolderError> {
+    let target = free_name(&folders.failed, name);
+    let text = format!(
+        "{name} could not be processed:\n{reason}\n\n(cleave {}; the file itself is next to this note, unchanged.)\n",
+        env!("CARGO_PKG_VERSION")
+    );
+    write_atomic(
+        &folders.failed.join(format!("{target}.error.txt")),
+        text.as_bytes(),
+    )?;
+    let to = folders.failed.join(&target);
+    std::fs::rename(file, &to).map_err(at(file))?;
+    Ok(to)
+}
+
+/// Runs a claimed job to its end: the result in the outbox, or the input in `failed/`.
+///
+/// `Err` means the daemon's own folders failed (disk full, permissions): the job stays
+/// in `work/` and is tried again on the next start.
+pub fn run(
+    folders: &Folders,
+    job: &Job,
+    config: &Config,
+    progress: &mut dyn FnMut(Progress),
+) -> Result<Outcome, FolderError> {
+    let start = Instant::now();
+    let out = job.dir.join(OUT);
+    if out.exists() {
+        std::fs::remove_dir_all(&out).map_err(at(&out))?;
+    }
+    match compute(job, config, &out, progress) {
+        Ok(mut done) => {
+            (done.result, done.original) = publish(folders, job)?;
+            done.seconds = start.elapsed().as_secs_f64();
+            Ok(Outcome::Done(done))
+        }
+        Err(reason) => {
+            let moved_to = fail(folders, job, &reason)?;
+            Ok(Outcome::Failed { reason, moved_to })
+        }
+    }
+}
+
+/// Ends a claimed job as failed: the input to `failed/` beside its reason, the work
+/// folder removed. Returns where the input went.
+pub fn fail(folders: &Folders, job: &Job, reason: &str) -> Result<PathBuf, FolderError> {
+    let moved_to = file_failure(folders, &job.input(), &job.name, reason)?;
+    remove_work(job)?;
+    Ok(moved_to)
+}
+
+/// Decomposes the input and writes the result into `out/<model>/`; the reason on
+/// failure. The paths of the facts returned are filled in by publishing.
+fn compute(
+    job: &Job,
+    config: &Config,
+    out: &Path,
+    progress: &mut dyn FnMut(Progress),
+) -> Result<Done, String> {
+    let input = job.input();
+    let bytes = std::fs::read(&input).map_err(|e| format!("cannot read the file: {e}"))?;
+    let decompose_config = config.decompose_config(&bytes);
+    let file = parse_stl(&bytes).map_err(|e| format!("not a usable STL file: {e}"))?;
+    let mesh = into_solid(file.mesh).map_err(|e| format!("not a solid: {e}"))?;
+    let d = decompose(&mesh, &decompose_config, progress).map_err(|e| e.to_string())?;
+    write_result(out, &job.model(), &input, &d, &decompose_config, false)
+        .map_err(|e| format!("cannot write the result: {e}"))?;
+    Ok(Done {
+        result: PathBuf::new(),
+        original: PathBuf::new(),
+        pieces: d.pieces.len(),
+        cuts: d.cuts.len(),
+        overhang_before_mm2: d.source.overhang_best_pose_mm2,
+        overhang_after_mm2: d.overhang_mm2,
+        seconds: 0.0,
+    })
+}
+
+/// Hands the computed result to the outbox and the original to `done/`; returns where
+/// each went.
+fn publish(folders: &Folders, job: &Job) -> Result<(PathBuf, PathBuf), FolderError> {
+    let built = job.dir.join(OUT).join(job.model());
+    let marker = job.dir.join(PUBLISHED);
+    // The marker first: once the rename below happened, it is what says so.
+    let name = free_name(&folders.outbox, &job.model());
+    write_atomic(&marker, name.as_bytes())?;
+    let result = folders.outbox.join(&name);
+    std::fs::rename(&built, &result).map_err(at(&built))?;
+    let original = finish(folders, job)?;
+    Ok((result, original))
+}
+
+/// Moves the original to `done/` and removes the work folder.
+fn finish(folders: &Folders, job: &Job) -> Result<PathBuf, FolderError> {
+    let input = job.input();
+    let original = if input.exists() {
+        move_into(&input, &folders.done, &job.name)?
+    } else {
+        folders.done.join(&job.name)
+    };
+    remove_work(job)?;
+    Ok(original)
+}
+
+fn remove_work(job: &Job) -> Result<(), FolderError> {
+    std::fs::remove_dir_all(&job.dir).map_err(at(&job.dir))
+}
+
+/// What [`recover`] did with one work folder.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Recovered {
+    /// Its result was complete: now published, or already published and now finished.
+    Finished(Job),
+    /// It must run again.
+    Redo(Job),
+    /// It held nothing to do and was removed.
+    Removed(PathBuf),
+}
+
+/// Looks at every folder left in `work/` by an earlier run and finishes what was
+/// computed; returns the jobs to run again, oldest first.
+pub fn recover(folders: &Folders) -> Result<Vec<Recovered>, FolderError> {
+    let mut dirs: Vec<PathBuf> = std::fs::read_dir(&folders.work)
+        .map_err(at(&folders.work))?
+        .flatten()
+        .map(|e| e.path())
+        .filter(|p| p.is_dir())
+        .collect();
+    dirs.sort();
+    let mut recovered = Vec::new();
+    for dir in dirs {
+        let id = dir
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        let input = std::fs::read_dir(&dir)
+            .map_err(at(&dir))?
+            .flatten()
+            .filter(|e| e.path().is_file())
+            .map(|e| e.file_name().to_string_lossy().into_owned())
+            .find(|n| !n.starts_with('.'));
+        let published = dir.join(PUBLISHED).exists();
+        let name = match input {
+            Some(name) => name,
+            None if published => String::new(),
+            None => {
+                std::fs::remove_dir_all(&dir).map_err(at(&dir))?;
+                recovered.push(Recovered::Removed(dir));
+                continue;
+            }
+        };
+        let job = Job { id, dir, name };
+        let built = job.dir.join(OUT).join(job.model());
+        if !job.name.is_empty() && is_complete(&built) && !published {
+            publish(folders, &job)?;
+            recovered.push(Recovered::Finished(job));
+        } else if published {
+            if is_complete(&built) {
+                // Crashed between the marker and the rename: the rename is still to do.
+                let name = std::fs::read_to_string(job.dir.join(PUBLISHED)).unwrap_or_default();
+                let name = if name.is_empty() || folders.outbox.join(&name).exists() {
+                    free_name(&folders.outbox, &job.model())
+                } else {
+                    name
+                };
+                std::fs::rename(&built, folders.outbox.join(name)).map_err(at(&built))?;
+            }
+            finish(folders, &job)?;
+            recovered.push(Recovered::Finished(job));
+        } else {
+            recovered.push(Recovered::Redo(job));
+        }
+    }
+    Ok(recovered)
+}
+
+/// A result folder that `write_result` finished: it renames the folder into place
+/// only when complete, so existing with its record means complete.
+fn is_complete(dir: &Path) -> bool {
+    dir.join("assembly.json").is_file()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn folders() -> (tempfile::TempDir, Folders) {
+        let dir = tempfile::tempdir().unwrap();
+        let f = Folders::new(dir.path());
+        f.create().unwrap();
+        (dir, f)
+    }
+
+    fn names(dir: &Path) -> Vec<String> {
+        let mut v: Vec<String> = std::fs::read_dir(dir)
+            .unwrap()
+            .flatten()
+            .map(|e| e.file_name().to_string_lossy().into_owned())
+            .collect();
+        v.sort();
+        v
+    }
+
+    #[test]
+    fn a_claimed_file_moves_into_its_own_work_folder() {
+        let (_d, f) = folders();
+        std::fs::write(f.inbox.join("a.stl"), b"x").unwrap();
+        let job = claim(&f, &f.inbox.join("a.stl")).unwrap();
+        assert!(names(&f.inbox).is_empty());
+        assert_eq!(std::fs::read(job.input()).unwrap(), b"x");
+        assert_eq!(job.model(), "a");
+        assert!(claim(&f, &f.inbox.join("gone.stl")).is_err());
+        assert_eq!(
+            names(&f.work),
+            vec![job.id.clone()],
+            "no empty folder left by a failed claim"
+        );
+    }
+
+    #[test]
+    fn a_broken_file_ends_in_failed_with_its_reason() {
+        let (_d, f) = folders();
+        std::fs::write(f.inbox.join("bad.stl"), b"solid x\nfacet nonsense\n").unwrap();
+        let job = claim(&f, &f.inbox.join("bad.stl")).unwrap();
+        let outcome = run(&f, &job, &Config::default(), &mut |_| {}).unwrap();
+        let Outcome::Failed { reason, moved_to } = outcome else {
+            panic!("{outcome:?}")
+        };
+        assert_eq!(moved_to, f.failed.join("bad.stl"));
+        let note = std::fs::read_to_string(f.failed.join("bad.stl.error.txt")).unwrap();
+        assert!(note.contains(&reason) && reason.contains("STL"), "{note}");
+        assert!(names(&f.work).is_empty());
+        assert!(names(&f.outbox).is_empty());
+    }
+
+    #[test]
+    fn recovery_finishes_what_was_computed_and_redoes_the_rest() {
+        let (_d, f) = folders();
+        // Computing: the input and a half-built result.
+        let computing = f.work.join("1-1-0");
+        std::fs::create_dir_all(computing.join("out/.m.partial-1")).unwrap();
+        std::fs::write(computing.join("m.stl"), b"x").unwrap();
+        // Computed: a complete result not yet published.
+        let computed = f.work.join("1-1-1");
+        std::fs::create_dir_all(computed.join("out/n")).unwrap();
+        std::fs::write(computed.join("out/n/assembly.json"), b"{}").unwrap();
+        std::fs::write(computed.join("n.stl"), b"y").unwrap();
+        // Published, the original not yet moved.
+        let published = f.work.join("1-1-2");
+        std::fs::create_dir_all(published.join("out")).unwrap();
+        std::fs::write(published.join(PUBLISHED), b"p").unwrap();
+        std::fs::write(published.join("p.stl"), b"z").unwrap();
+        std::fs::create_dir_all(f.outbox.join("p")).unwrap();
+        // Claimed into a folder, crashed before the rename.
+        std::fs::create_dir_all(f.work.join("1-1-3")).unwrap();
+
+        let r = recover(&f).unwrap();
+        assert!(matches!(&r[0], Recovered::Redo(j) if j.name == "m.stl"));
+        assert!(matches!(&r[1], Recovered::Finished(j) if j.name == "n.stl"));
+        assert!(matches!(&r[2], Recovered::Finished(j) if j.name == "p.stl"));
+        assert!(matches!(&r[3], Recovered::Removed(_)));
+        assert_eq!(names(&f.outbox), vec!["n", "p"]);
+        assert_eq!(names(&f.done), vec!["n.stl", "p.stl"]);
+        assert_eq!(names(&f.work), vec!["1-1-0"]);
+    }
+}

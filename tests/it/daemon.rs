@@ -1,0 +1,484 @@
+//! The real daemon (`cleave watch`) on real temporary folders.
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use cleave::mesh::{check_closed, read_stl};
+use serde_json::Value;
+
+use crate::util::{sample, shared_meshes};
+
+/// A quick search, and files taken after half a second of quiet.
+const QUICK: &str = "
+settle_seconds = 0.5
+rescan_seconds = 1.0
+[search]
+population = 12
+generations = 6
+simplify = 0.2
+";
+
+/// A running daemon on its own root; killed when dropped.
+struct Daemon {
+    root: PathBuf,
+    child: Option<Child>,
+    log: PathBuf,
+}
+
+impl Daemon {
+    fn start(root: &Path, config: &str) -> Daemon {
+        let file = root.join("cleave.toml");
+        std::fs::write(
+            &file,
+            format!("root = {:?}\n{config}", root.display().to_string()),
+        )
+        .unwrap();
+        let log = root.join(format!(
+            "daemon-{}.log",
+            Instant::now().elapsed().as_nanos()
+        ));
+        let mut d = Daemon {
+            root: root.to_path_buf(),
+            child: None,
+            log,
+        };
+        d.spawn();
+        d
+    }
+
+    fn spawn(&mut self) {
+        let log = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(&self.log)
+            .unwrap();
+        let child = Command::new(env!("CARGO_BIN_EXE_cleave"))
+            .arg("watch")
+            .arg("--config")
+            .arg(self.root.join("cleave.toml"))
+            .env("CLEAVE_LOG", "info")
+            .stdout(Stdio::null())
+            .stderr(log)
+            .spawn()
+            .unwrap();
+        self.child = Some(child);
+        // Ready once it has written its first status.
+        self.wait_for("the daemon to start", Duration::from_secs(20), |d| {
+            d.status().is_some()
+        });
+    }
+
+    fn dir(&self, sub: &str) -> PathBuf {
+        self.root.join(sub)
+    }
+
+    fn names(&self, sub: &str) -> Vec<String> {
+        let mut v: Vec<String> = std::fs::read_dir(self.dir(sub))
+            .map(|r| {
+                r.flatten()
+                    .map(|e| e.file_name().to_string_lossy().into_owned())
+                    .collect()
+            })
+            .unwrap_or_default();
+        v.sort();
+        v
+    }
+
+    fn status(&self) -> Option<Value> {
+        let text = std::fs::read_to_string(self.root.join("status.json")).ok()?;
+        serde_json::from_str(&text).ok()
+    }
+
+    fn log(&self) -> String {
+        std::fs::read_to_string(&self.log).unwrap_or_default()
+    }
+
+    fn wait_for(&self, what: &str, timeout: Duration, done: impl Fn(&Daemon) -> bool) {
+        let start = Instant::now();
+        while !done(self) {
+            assert!(
+                start.elapsed() < timeout,
+                "timed out waiting for {what}; inbox {:?} work {:?} outbox {:?} done {:?} failed {:?}\nlog:\n{}",
+                self.names("inbox"),
+                self.names("work"),
+                self.names("outbox"),
+                self.names("done"),
+                self.names("failed"),
+                self.log()
+            );
+            std::thread::sleep(Duration::from_millis(50));
+        }
+    }
+
+    /// Sends a signal to the daemon and waits for it to exit; returns how long it took.
+    fn signal(&mut self, sig: &str) -> Duration {
+        let mut child = self.child.take().expect("running");
+        let start = Instant::now();
+        Command::new("kill")
+            .args([sig, &child.id().to_string()])
+            .status()
+            .unwrap();
+        child.wait().unwrap();
+        start.elapsed()
+    }
+}
+
+impl Drop for Daemon {
+    fn drop(&mut self) {
+        if let Some(mut c) = self.child.take() {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+}
+
+/// Copies `from` into the inbox the way a careful tool does: under a temporary name,
+/// then renamed.
+fn drop_file(d: &Daemon, from: &Path, name: &str) {
+    let tmp = d.dir("inbox").join(format!("{name}.part"));
+    std::fs::copy(from, &tmp).unwrap();
+    std::fs::rename(&tmp, d.dir("inbox").join(name)).unwrap();
+}
+
+/// A closed cube as binary STL bytes (prints as it is: no cut).
+fn cube_stl(size: f32) -> Vec<u8> {
+    let v = |i: usize| {
+        [
+            (i & 1) as f32 * size,
+            ((i >> 1) & 1) as f32 * size,
+            ((i >> 2) & 1) as f32 * size,
+        ]
+    };
+    let quads = [
+        [0, 2, 3, 1],
+        [4, 5, 7, 6],
+        [0, 1, 5, 4],
+        [2, 6, 7, 3],
+        [0, 4, 6, 2],
+        [1, 3, 7, 5],
+    ];
+    let mut tris = Vec::new();
+    for q in quads {
+        tris.push([v(q[0]), v(q[1]), v(q[2])]);
+        tris.push([v(q[0]), v(q[2]), v(q[3])]);
+    }
+    let mut out = vec![0u8; 80];
+    out.extend_from_slice(&(tris.len() as u32).to_le_bytes());
+    for t in tris {
+        out.extend_from_slice(&[0u8; 12]);
+        for p in t {
+            for c in p {
+                out.extend_from_slice(&c.to_le_bytes());
+            }
+        }
+        out.extend_from_slice(&[0, 0]);
+    }
+    out
+}
+
+/// Checks a result folder: its record, and every piece closed.
+fn assert_result(dir: &Path) {
+    let record: Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("assembly.json")).unwrap()).unwrap();
+    assert!(dir.join("assembly.html").is_file());
+    for p in record["pieces"].as_array().unwrap() {
+        let mesh = read_stl(&dir.join(p["file"].as_str().unwrap()))
+            .unwrap()
+            .mesh;
+        check_closed(&mesh).unwrap();
+    }
+}
+
+/// Nothing half-made in the outbox: no hidden folders, every result complete.
+fn assert_outbox_whole(d: &Daemon) {
+    for name in d.names("outbox") {
+        assert!(
+            !name.starts_with('.'),
+            "partial result {name} in the outbox"
+        );
+        assert_result(&d.dir("outbox").join(name));
+    }
+}
+
+#[test]
+fn dropped_models_come_out_with_pieces_and_their_originals_in_done() {
+    let root = tempfile::tempdir().unwrap();
+    let d = Daemon::start(root.path(), QUICK);
+    drop_file(&d, &sample(), "bunny_10pct.stl");
+    let mut expected = vec!["bunny_10pct"];
+    if let Some(shared) = shared_meshes() {
+        drop_file(
+            &d,
+            &shared.join("decimated/dolphin_10pct.stl"),
+            "Dolphin.STL",
+        );
+        expected.insert(0, "Dolphin");
+    }
+    d.wait_for("the results", Duration::from_secs(120), |d| {
+        d.names("done").len() == expected.len()
+    });
+    assert_eq!(d.names("outbox"), expected);
+    assert_outbox_whole(&d);
+    assert!(
+        d.names("work").is_empty() && d.names("inbox").is_empty() && d.names("failed").is_empty()
+    );
+    let status = d.status().unwrap();
+    assert_eq!(status["totals"]["done"], expected.len() as u64);
+    let log = d.log();
+    assert!(
+        log.contains("claimed") && log.contains("done") && log.contains("pieces="),
+        "{log}"
+    );
+}
+
+#[test]
+fn a_file_written_slowly_is_taken_only_once_complete() {
+    let root = tempfile::tempdir().unwrap();
+    let d = Daemon::start(root.path(), QUICK);
+    let bytes = std::fs::read(sample()).unwrap();
+    // Written in place under its final name, in chunks, over about three seconds:
+    // each pause is shorter than the settle time, the whole far longer.
+    let mut f = std::fs::File::create(d.dir("inbox").join("slow.stl")).unwrap();
+    for chunk in bytes.chunks(bytes.len() / 10 + 1) {
+        f.write_all(chunk).unwrap();
+        f.flush().unwrap();
+        std::thread::sleep(Duration::from_millis(300));
+        assert!(
+            d.names("work").is_empty() && d.names("failed").is_empty(),
+            "taken while being written"
+        );
+    }
+    drop(f);
+    d.wait_for("the slow file", Duration::from_secs(60), |d| {
+        d.names("done") == ["slow.stl"]
+    });
+    assert!(d.names("failed").is_empty(), "{}", d.log());
+    assert_outbox_whole(&d);
+}
+
+#[test]
+fn broken_inputs_fail_with_a_reason_and_the_daemon_goes_on() {
+    let root = tempfile::tempdir().unwrap();
+    let d = Daemon::start(root.path(), QUICK);
+    let good = cube_stl(10.0);
+    let inbox = d.dir("inbox");
+    std::fs::write(inbox.join("truncated.stl"), &good[..good.len() - 30]).unwrap();
+    std::fs::write(inbox.join("text.stl"), b"this is not a model\n").unwrap();
+    std::fs::write(inbox.join("empty.stl"), b"").unwrap();
+    std::fs::write(inbox.join("model.obj"), b"v 0 0 0\n").unwrap();
+    std::fs::write(inbox.join("ignored.stl.part"), b"half").unwrap();
+    d.wait_for("the failures", Duration::from_secs(30), |d| {
+        d.names("failed").len() == 8
+    });
+    for (name, words) in [
+        ("truncated.stl", "truncated"),
+        ("text.stl", "STL"),
+        ("empty.stl", "empty"),
+        ("model.obj", "not an STL file"),
+    ] {
+        let note =
+            std::fs::read_to_string(d.dir("failed").join(format!("{name}.error.txt"))).unwrap();
+        assert!(note.contains(words), "{name}: {note}");
+        assert!(note.lines().count() <= 4, "{note}");
+    }
+    // Still running, and still working.
+    std::fs::write(inbox.join("cube.stl"), &good).unwrap();
+    d.wait_for(
+        "the good file after the bad",
+        Duration::from_secs(30),
+        |d| d.names("done") == ["cube.stl"],
+    );
+    assert_eq!(
+        d.names("inbox"),
+        ["ignored.stl.part"],
+        "temporary names are left alone"
+    );
+}
+
+#[test]
+fn after_sigkill_at_any_point_every_job_completes_once() {
+    let root = tempfile::tempdir().unwrap();
+    // A job of a few seconds, so that the kills land inside it.
+    let slower =
+        "settle_seconds = 0.3\n[search]\npopulation = 40\ngenerations = 40\nsimplify = 1.0\n";
+    let mut d = Daemon::start(root.path(), slower);
+    // Kill at several moments of a job: right after the claim, during the search,
+    // and later (writing pieces and pictures, publishing).
+    let delays = [0, 400, 1200, 2500];
+    for (i, &ms) in delays.iter().enumerate() {
+        let name = format!("kill{i}.stl");
+        drop_file(&d, &sample(), &name);
+        d.wait_for("the claim", Duration::from_secs(30), |d| {
+            !d.names("work").is_empty() || d.names("done").contains(&name)
+        });
+        std::thread::sleep(Duration::from_millis(ms));
+        d.signal("-KILL");
+        assert_outbox_whole(&d);
+        d.spawn();
+        d.wait_for("the resumed job", Duration::from_secs(90), |d| {
+            d.names("done").contains(&name)
+        });
+    }
+    d.wait_for("an empty work folder", Duration::from_secs(10), |d| {
+        d.names("work").is_empty()
+    });
+    let done: Vec<String> = (0..delays.len()).map(|i| format!("kill{i}.stl")).collect();
+    assert_eq!(d.names("done"), done, "each original exactly once");
+    let results: Vec<String> = (0..delays.len()).map(|i| format!("kill{i}")).collect();
+    assert_eq!(d.names("outbox"), results, "each result exactly once");
+    assert_outbox_whole(&d);
+    assert!(d.names("failed").is_empty());
+    let resumed = d.log().matches("resuming a job").count();
+    assert!(
+        resumed >= 2,
+        "only {resumed} kills landed inside a job:\n{}",
+        d.log()
+    );
+}
+
+#[test]
+fn sigterm_stops_within_seconds_and_the_job_is_redone() {
+    let root = tempfile::tempdir().unwrap();
+    let slow = "settle_seconds = 0.3\n[search]\npopulation = 50\ngenerations = 200\n";
+    let mut d = Daemon::start(root.path(), slow);
+    drop_file(&d, &sample(), "long.stl");
+    d.wait_for("the job to run", Duration::from_secs(30), |d| {
+        d.status()
+            .is_some_and(|s| s["running"].as_array().is_some_and(|r| !r.is_empty()))
+    });
+    let took = d.signal("-TERM");
+    assert!(took < Duration::from_secs(5), "took {took:?} to stop");
+    assert!(d.names("outbox").is_empty());
+    assert_eq!(
+        d.names("work").len(),
+        1,
+        "the job stays claimed for the next start"
+    );
+    assert_eq!(d.status().unwrap()["accepting"], false);
+}
+
+#[test]
+fn fifty_files_at_once_are_each_processed_exactly_once() {
+    let root = tempfile::tempdir().unwrap();
+    let d = Daemon::start(root.path(), &format!("workers = 2\n{QUICK}"));
+    let staging = root.path().join("staging");
+    std::fs::create_dir(&staging).unwrap();
+    let names: Vec<String> = (0..50).map(|i| format!("cube{i:02}.stl")).collect();
+    for (i, n) in names.iter().enumerate() {
+        std::fs::write(staging.join(n), cube_stl(5.0 + i as f32)).unwrap();
+    }
+    for n in &names {
+        std::fs::rename(staging.join(n), d.dir("inbox").join(n)).unwrap();
+    }
+    d.wait_for("fifty results", Duration::from_secs(180), |d| {
+        d.names("done").len() == 50
+    });
+    assert_eq!(d.names("done"), names);
+    let results: Vec<String> = names
+        .iter()
+        .map(|n| n.trim_end_matches(".stl").to_owned())
+        .collect();
+    assert_eq!(d.names("outbox"), results);
+    assert!(d.names("failed").is_empty() && d.names("work").is_empty());
+    assert_eq!(d.status().unwrap()["totals"]["done"], 50);
+}
+
+#[test]
+fn the_same_name_twice_gives_two_results() {
+    let root = tempfile::tempdir().unwrap();
+    let d = Daemon::start(root.path(), QUICK);
+    std::fs::write(d.dir("inbox").join("part.stl"), cube_stl(10.0)).unwrap();
+    d.wait_for("the first", Duration::from_secs(30), |d| {
+        d.names("done").len() == 1
+    });
+    std::fs::write(d.dir("inbox").join("part.stl"), cube_stl(20.0)).unwrap();
+    d.wait_for("the second", Duration::from_secs(30), |d| {
+        d.names("done").len() == 2
+    });
+    assert_eq!(d.names("done"), ["part-2.stl", "part.stl"]);
+    assert_eq!(d.names("outbox"), ["part", "part-2"]);
+    // The second result is the second file (the larger cube), not a copy of the first.
+    let volume = |dir: &str| {
+        let v: Value = serde_json::from_str(
+            &std::fs::read_to_string(d.dir("outbox").join(dir).join("assembly.json")).unwrap(),
+        )
+        .unwrap();
+        v["source"]["volume_mm3"].as_f64().unwrap()
+    };
+    assert!((volume("part") - 1000.0).abs() < 1e-3 && (volume("part-2") - 8000.0).abs() < 1e-3);
+}
+
+#[test]
+fn an_unwritable_root_fails_at_start_with_one_line() {
+    let root = tempfile::tempdir().unwrap();
+    let file = root.path().join("not-a-folder");
+    std::fs::write(&file, b"").unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_cleave"))
+        .arg("watch")
+        .arg("--root")
+        .arg(file.join("sub"))
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(err.trim().lines().count(), 1, "{err}");
+    assert!(err.contains("not-a-folder"), "{err}");
+}
+
+#[test]
+fn the_systemd_unit_verifies() {
+    let Ok(analyze) = which("systemd-analyze") else {
+        eprintln!("SKIPPED: systemd-analyze is not installed");
+        return;
+    };
+    let unit = std::fs::read_to_string(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("systemd/cleave.service"),
+    )
+    .unwrap();
+    for key in [
+        "Type=notify",
+        "User=cleave",
+        "Restart=on-failure",
+        "ProtectSystem=strict",
+        "ReadWritePaths=",
+        "NoNewPrivileges=yes",
+        "PrivateTmp=yes",
+        "ProtectHome=yes",
+    ] {
+        assert!(unit.contains(key), "the unit lacks {key}");
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let local = dir.path().join("cleave.service");
+    std::fs::write(
+        &local,
+        unit.replace("/usr/local/bin/cleave", env!("CARGO_BIN_EXE_cleave")),
+    )
+    .unwrap();
+    let out = Command::new(analyze)
+        .arg("verify")
+        .arg(&local)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        out.stderr.is_empty(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+fn which(name: &str) -> Result<PathBuf, ()> {
+    std::env::var_os("PATH")
+        .and_then(|p| {
+            std::env::split_paths(&p)
+                .map(|d| d.join(name))
+                .find(|c| c.is_file())
+        })
+        .ok_or(())
+}
