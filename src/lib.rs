@@ -16,5 +16,6 @@ pub mod glyph;
 pub mod label;
 pub mod mesh;
 pub mod printability;
+pub mod printer;
 pub mod report;
 pub mod search;
