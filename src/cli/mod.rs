@@ -7,6 +7,7 @@ mod cut;
 mod decompose;
 mod inspect;
 mod orient;
+mod print;
 mod watch;
 
 use std::io::Write;
@@ -42,6 +43,10 @@ enum Command {
     Bench(bench::BenchArgs),
     /// Read and validate a daemon configuration file (see config/cleave.toml).
     CheckConfig(check_config::CheckConfigArgs),
+    /// Stream a G-code file to a printer on a serial port.
+    Print(print::PrintFileArgs),
+    /// Connect to a printer and show its firmware and capabilities.
+    Printer(print::PrinterArgs),
     /// Run the daemon: every STL dropped into ROOT/inbox comes out in ROOT/outbox.
     Watch(watch::WatchArgs),
 }
@@ -106,6 +111,8 @@ pub fn main() -> ExitCode {
         Command::Apply(a) => done(decompose::run_apply(a)),
         Command::Bench(a) => done(bench::run(a)),
         Command::CheckConfig(a) => done(check_config::run(a)),
+        Command::Print(a) => done(print::run_print(a)),
+        Command::Printer(a) => done(print::run_printer(a)),
         Command::Watch(a) => done(watch::run(a)),
     };
     match result {

@@ -49,6 +49,59 @@ pub struct Config {
     pub search: SearchSettings,
     /// What is logged, and how.
     pub log: LogSettings,
+    /// The printer `.gcode` files dropped into the inbox are streamed to (`[printer]`);
+    /// without it they are refused.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub printer: Option<PrinterSettings>,
+}
+
+/// The serial printer of the print queue (`[printer]`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PrinterSettings {
+    /// Its serial device.
+    pub port: PathBuf,
+    /// Baud rate.
+    pub baud: u32,
+    /// Commands in flight at once (1 waits for each ok).
+    pub window: usize,
+    /// The firmware's receive buffer (bytes): a window never has more in flight.
+    pub rx_buffer: usize,
+    /// Seconds without an ok before the printer is probed again.
+    pub ok_timeout_seconds: f64,
+    /// Sent after a cancelled job (heaters off, …).
+    pub end_script: Vec<String>,
+    /// After each print, wait until the operator says the bed is clear
+    /// (`cleave queue continue`, or a file named `bed-cleared` in the root).
+    pub confirm_bed_clear: bool,
+}
+
+impl Default for PrinterSettings {
+    fn default() -> Self {
+        let host = crate::printer::HostConfig::default();
+        PrinterSettings {
+            port: PathBuf::from("/dev/ttyUSB0"),
+            baud: 115_200,
+            window: host.window,
+            rx_buffer: host.rx_buffer,
+            ok_timeout_seconds: host.ok_timeout.as_secs_f64(),
+            end_script: host.end_script,
+            confirm_bed_clear: true,
+        }
+    }
+}
+
+impl PrinterSettings {
+    /// The protocol settings these describe.
+    pub fn host_config(&self) -> crate::printer::HostConfig {
+        crate::printer::HostConfig {
+            window: self.window,
+            rx_buffer: self.rx_buffer,
+            ok_timeout: seconds(self.ok_timeout_seconds),
+            end_script: self.end_script.clone(),
+            ..crate::printer::HostConfig::default()
+        }
+    }
 }
 
 impl Default for Config {
@@ -63,6 +116,7 @@ impl Default for Config {
             rescan_seconds: 30.0,
             search: SearchSettings::default(),
             log: LogSettings::default(),
+            printer: None,
         }
     }
 }
@@ -287,7 +341,30 @@ impl Config {
             "search.overhang_tolerance",
             "a non-negative fraction",
             s.overhang_tolerance,
-        )
+        )?;
+        if let Some(p) = &self.printer {
+            check(
+                !p.port.as_os_str().is_empty(),
+                "printer.port",
+                "a device path",
+                "\"\"",
+            )?;
+            check(p.baud > 0, "printer.baud", "a positive baud rate", p.baud)?;
+            check(p.window >= 1, "printer.window", "at least 1", p.window)?;
+            check(
+                p.rx_buffer >= 16,
+                "printer.rx_buffer",
+                "at least 16 bytes",
+                p.rx_buffer,
+            )?;
+            check(
+                positive(p.ok_timeout_seconds),
+                "printer.ok_timeout_seconds",
+                "a positive number of seconds",
+                p.ok_timeout_seconds,
+            )?;
+        }
+        Ok(())
     }
 
     /// The settings of the job on a model file with these bytes.
@@ -769,6 +846,28 @@ mod tests {
         let mut expected = DecomposeConfig::default();
         expected.objective.pose.build_volume = Some(DVec3::new(250.0, 210.0, 210.0));
         assert_eq!(c.decompose_config(b"any"), expected);
+    }
+
+    #[test]
+    fn the_examples_printer_section_uncommented_is_the_default() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("config/cleave.toml");
+        let text = std::fs::read_to_string(path).unwrap();
+        let section: String = text
+            .lines()
+            .skip_while(|l| *l != "# [printer]")
+            .filter_map(|l| l.strip_prefix("# ").or_else(|| (l == "#").then_some("")))
+            .filter(|l| !l.starts_with('#'))
+            .map(|l| format!("{l}\n"))
+            .collect();
+        assert!(section.starts_with("[printer]"), "{section}");
+        let c = parse(&section).unwrap_or_else(|e| panic!("{e}\n{section}"));
+        assert_eq!(c.printer, Some(PrinterSettings::default()));
+        let e = parse("[printer]\nwindow = 0\n").unwrap_err().to_string();
+        assert!(
+            e.contains("printer.window") || e.contains("'window'"),
+            "{e}"
+        );
+        assert!(parse("[printer]\nspeed = 3\n").is_err());
     }
 
     #[test]

@@ -6,5 +6,6 @@
 
 pub mod gcode;
 pub mod protocol;
+pub mod transport;
 
 pub use protocol::{Abort, Event, FirmwareInfo, Host, HostConfig, JobError, State};

@@ -33,7 +33,8 @@ pub struct HostConfig {
     /// No `ok` for this long while a command is in flight: resend it as a probe.
     pub ok_timeout: Duration,
     /// A long command (G28, M109, …) may take this long before the printer is
-    /// considered gone.
+    /// considered gone (unless the firmware sends `busy:` lines, which keep the
+    /// ordinary timeout from running out instead).
     pub long_timeout: Duration,
     /// Consecutive ok-timeouts after which the printer is declared dead.
     pub max_timeouts: u32,
@@ -244,6 +245,9 @@ pub struct Host {
     /// The handshake's M115 line number.
     probe_n: Option<u64>,
     next_poll: Option<Instant>,
+    /// The firmware sends `busy:` while it works on long commands: then they need no
+    /// longer timeout, the busy lines keep the ordinary one from running out.
+    busy_seen: bool,
 }
 
 impl Host {
@@ -270,6 +274,7 @@ impl Host {
             hellos_sent: 0,
             probe_n: None,
             next_poll: None,
+            busy_seen: false,
         }
     }
 
@@ -452,14 +457,16 @@ impl Host {
         self.in_flight.iter().map(|f| f.1).sum()
     }
 
+    /// Whether the command whose `ok` comes next is a long one. Only the oldest line
+    /// counts: a lost ordinary line ahead of an M400 must still time out.
     fn long_in_flight(&self) -> bool {
-        self.in_flight.iter().any(|f| f.2)
+        self.in_flight.front().is_some_and(|f| f.2)
     }
 
     fn arm_ok_deadline(&mut self, now: Instant) {
         self.ok_deadline = if self.in_flight.is_empty() {
             None
-        } else if self.long_in_flight() {
+        } else if self.long_in_flight() && !self.busy_seen {
             Some(now + self.config.long_timeout)
         } else {
             Some(now + self.config.ok_timeout)
@@ -570,6 +577,7 @@ impl Host {
             Reply::Resend(n) => self.on_resend(n, now),
             Reply::Start => self.on_start(now),
             Reply::Busy => {
+                self.busy_seen = true;
                 self.timeouts = 0;
                 self.arm_ok_deadline(now);
             }

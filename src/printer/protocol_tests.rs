@@ -376,6 +376,47 @@ fn no_ok_timeout_runs_during_long_commands() {
 }
 
 #[test]
+fn a_lost_line_ahead_of_a_long_command_still_times_out() {
+    let mut clock = Clock::new();
+    let config = HostConfig { window: 2, ..cfg() };
+    let mut host = connected(config, &[], &clock);
+    host.start_job("G1 X1\n").unwrap();
+    // G1 X1 (lost) and the final M400 in flight: the wait is for the G1's ok.
+    assert_eq!(
+        sent(&mut host, clock.now()),
+        [line(2, "G1 X1"), line(3, "M400")]
+    );
+    let t = clock.advance(Duration::from_secs(10));
+    host.handle_timeout(t);
+    assert_eq!(
+        sent(&mut host, t),
+        [line(3, "M400")],
+        "probed with the last line"
+    );
+    host.receive_line(
+        "Error:Line Number is not Last Line Number+1, Last Line: 1",
+        t,
+    );
+    host.receive_line("Resend: 2", t);
+    host.receive_line("ok", t);
+    assert_eq!(sent(&mut host, t), [line(2, "G1 X1"), line(3, "M400")]);
+}
+
+#[test]
+fn once_busy_lines_were_seen_a_lost_ok_after_a_long_command_times_out_as_usual() {
+    let mut clock = Clock::new();
+    let mut host = connected(cfg(), &["AUTOREPORT_TEMP"], &clock);
+    host.start_job("G28\nG1 X1\n").unwrap();
+    assert_eq!(sent(&mut host, clock.now()), [line(3, "G28")]);
+    let t = clock.advance(Duration::from_secs(5));
+    host.receive_line("echo:busy: processing", t);
+    // G28's ok is lost: no busy lines any more, and after the ok-timeout a probe.
+    let t = clock.advance(Duration::from_secs(10));
+    host.handle_timeout(t);
+    assert_eq!(sent(&mut host, t), [line(3, "G28")]);
+}
+
+#[test]
 fn five_timeouts_in_a_row_declare_the_printer_dead() {
     let mut clock = Clock::new();
     let mut host = connected(cfg(), &[], &clock);

@@ -42,12 +42,30 @@ fn check_cut(mesh: &Mesh, plane: &Plane) -> Result<usize, String> {
     if ((volume - v0) / v0).abs() > 1e-6 {
         return Err(format!("volumes add up to {volume}, not {v0}"));
     }
-    if ((surface - a0) / a0).abs() > 1e-6 {
-        return Err(format!("surface areas add up to {surface}, not {a0}"));
+    // The halves keep every bit of surface; the pieces may lack the specks of a
+    // self-intersecting surface (dropped by `solid_components`), never have more.
+    let halves = match cleave::mesh::split(mesh, plane, 1, snap_tolerance(mesh))
+        .map_err(|e| e.to_string())?
+    {
+        cleave::mesh::Split::Both { negative, positive } => {
+            negative.area_where(|o| o == FaceOrigin::Surface)
+                + positive.area_where(|o| o == FaceOrigin::Surface)
+        }
+        _ => a0,
+    };
+    if ((halves - a0) / a0).abs() > 1e-6 {
+        return Err(format!(
+            "surface areas of the halves add up to {halves}, not {a0}"
+        ));
+    }
+    if surface > halves * (1.0 + 1e-9) || ((surface - a0) / a0).abs() > 1e-4 {
+        return Err(format!(
+            "surface areas of the pieces add up to {surface}, not {a0}"
+        ));
     }
     // Specks of a self-intersecting surface are dropped from one side (see
     // `solid_components`), taking their sliver of cap along.
-    if (cap_neg - cap_pos).abs() > 1e-6 * a0 {
+    if (cap_neg - cap_pos).abs() > 1e-5 * a0 {
         return Err(format!("caps differ: {cap_neg} vs {cap_pos}"));
     }
     Ok(all.len())
@@ -193,6 +211,19 @@ fn cut_through_a_self_intersection_leaves_no_inverted_speck() {
             -0.012288979655070488,
             0.46605911660966226,
         ),
+    )
+    .unwrap();
+    check_cut(&m, &plane).unwrap();
+}
+
+/// Found by the random sweep in CI: an inverted pocket of the horse's surface is
+/// dropped as a speck, taking 0.05 mm² of surface with it; the halves keep it all.
+#[test]
+fn a_dropped_speck_takes_only_its_own_surface() {
+    let Some(m) = solid("horse.stl") else { return };
+    let plane = Plane::new(
+        DVec3::new(6.359141904479358, -46.073081952400365, 34.297787100533995),
+        DVec3::new(-0.7848844680280183, -0.5416840061670904, 0.3008900286003953),
     )
     .unwrap();
     check_cut(&m, &plane).unwrap();

@@ -17,5 +17,9 @@ mod daemon;
 mod decompose;
 /// Geometry invariants on the real meshes: cuts stay closed, volumes add up, known answers.
 mod geometry;
+/// The printer host against the simulated firmware: fault mixes, `cleave print`.
+mod printer;
+/// A simulated Marlin/Klipper/RRF firmware on a real pseudo-terminal, for the printer tests.
+mod printer_sim;
 /// The assembly sheet: pictures, steps, engraved numbers, a real browser.
 mod sheet;

@@ -1,0 +1,352 @@
+//! The printer host against the simulated firmware over a real pseudo-terminal: the
+//! library transport under random fault schedules, and the `cleave print` / `cleave
+//! printer` binaries.
+
+use std::process::Command;
+use std::time::{Duration, Instant};
+
+use cleave::printer::transport::{self, TransportError};
+use cleave::printer::{Abort, Host, HostConfig};
+use proptest::prelude::*;
+use tokio::sync::mpsc;
+
+use crate::printer_sim::{Faults, Flavor, Sim, SimConfig};
+
+/// Relative moves, so the final position proves every move ran exactly once.
+fn job(lines: usize) -> (String, Vec<String>) {
+    let mut text = String::from("; a test job\nG91\n");
+    let mut want = vec!["G91".to_owned()];
+    for i in 0..lines {
+        let cmd = format!("G1 X1 Y{} E0.5", i % 3);
+        text.push_str(&format!("{cmd} ; move {i}\n"));
+        want.push(cmd);
+    }
+    want.push("M400".into());
+    (text, want)
+}
+
+/// Fast timeouts: a lost line costs a fraction of a second, not ten.
+fn quick_host(window: usize) -> HostConfig {
+    HostConfig {
+        window,
+        rx_buffer: 63,
+        ok_timeout: Duration::from_millis(300),
+        boot_wait: Duration::from_millis(1500),
+        hello_timeout: Duration::from_millis(700),
+        // The sim's long commands take 200 ms; a lost ok after one is found in 3 s.
+        long_timeout: Duration::from_secs(3),
+        ..HostConfig::default()
+    }
+}
+
+/// Streams `text` to the sim with the library transport.
+fn stream(
+    sim: &Sim,
+    config: HostConfig,
+    text: &str,
+) -> Result<transport::Finished, TransportError> {
+    let runtime = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .unwrap();
+    runtime.block_on(async {
+        let port = transport::open(sim.path(), 115_200)?;
+        let (_tx, rx) = mpsc::unbounded_channel();
+        let mut ignore = |_: &cleave::printer::Event| {};
+        let run = transport::run(port, Host::new(config), Some(text), rx, &mut ignore);
+        tokio::time::timeout(Duration::from_secs(60), run)
+            .await
+            .unwrap_or_else(|_| panic!("the job hung; sim log: {:?}", sim.log()))
+    })
+}
+
+fn assert_exactly_once(sim: &Sim, want: &[String]) {
+    let ran = sim.job();
+    assert_eq!(ran, want, "sim log: {:?}", sim.log());
+    let moves = (want.len() - 2) as f64;
+    let p = sim.position();
+    assert!(
+        (p[0] - moves).abs() < 1e-9 && (p[3] - moves * 0.5).abs() < 1e-6,
+        "position {p:?}"
+    );
+}
+
+#[test]
+fn a_clean_printer_runs_every_line_once() {
+    let sim = Sim::start(SimConfig::new(Flavor::Marlin));
+    let (text, want) = job(200);
+    let done = stream(&sim, quick_host(1), &text).unwrap();
+    assert_eq!(done.lines, want.len());
+    assert!(
+        done.firmware
+            .name
+            .as_deref()
+            .unwrap_or("")
+            .contains("Marlin")
+    );
+    assert_exactly_once(&sim, &want);
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 10, ..ProptestConfig::default() })]
+    #[test]
+    fn every_line_runs_once_in_order_under_any_fault_mix(
+        seed in any::<u64>(),
+        flips in 0.0..0.08f64,
+        lost in 0.0..0.05f64,
+        lost_ok in 0.0..0.05f64,
+        resend_without_ok in any::<bool>(),
+        busy in any::<bool>(),
+        temps in any::<bool>(),
+        window in 1usize..4,
+    ) {
+        let faults = Faults {
+            seed,
+            flip_rate: flips,
+            lose_line_rate: lost,
+            lose_ok_rate: lost_ok,
+            resend_without_ok,
+            busy_commands: busy,
+            long_time: Duration::from_millis(200),
+            busy_interval: Duration::from_millis(50),
+            temp_reports: temps.then(|| Duration::from_millis(40)),
+            rx_buffer: Some(64),
+            ..Faults::default()
+        };
+        let sim = Sim::start(SimConfig::new(Flavor::Marlin).with_faults(faults));
+        let (mut text, mut want) = job(60);
+        // A long command in the middle, answered by busy lines.
+        text.push_str("G4 P100\nG1 X1\n");
+        want.pop();
+        want.extend(["G4 P100".to_owned(), "G1 X1".to_owned(), "M400".to_owned()]);
+        let done = stream(&sim, quick_host(window), &text);
+        prop_assert!(done.is_ok(), "{:?}; sim log: {:?}", done.err(), sim.log());
+        prop_assert_eq!(sim.job(), want, "sim log: {:?}", sim.log());
+        // Bytes dropped by the full receive buffer (probes and replays can exceed the
+        // budget while old lines still wait in the pipe) are recovered like lost lines.
+    }
+}
+
+#[test]
+fn a_window_never_overflows_the_receive_buffer() {
+    let sim = Sim::start(SimConfig::new(Flavor::Marlin).with_faults(Faults {
+        rx_buffer: Some(64),
+        command_time: Duration::from_millis(2),
+        ..Faults::default()
+    }));
+    let (text, want) = job(150);
+    stream(&sim, quick_host(4), &text).unwrap();
+    assert_exactly_once(&sim, &want);
+    assert_eq!(
+        sim.dropped_bytes(),
+        0,
+        "four lines in flight, never more than 63 bytes"
+    );
+}
+
+#[test]
+fn klipper_and_reprapfirmware_peers_stream_too() {
+    for flavor in [Flavor::Klipper, Flavor::Rrf] {
+        let faults = Faults {
+            seed: 7,
+            // RRF drops a corrupted line without a word: only the timeout recovers it.
+            lose_line_rate: if flavor == Flavor::Rrf { 0.05 } else { 0.0 },
+            ..Faults::default()
+        };
+        let sim = Sim::start(SimConfig::new(flavor).with_faults(faults));
+        let (text, want) = job(80);
+        stream(&sim, quick_host(1), &text).unwrap_or_else(|e| panic!("{flavor:?}: {e}"));
+        assert_exactly_once(&sim, &want);
+    }
+}
+
+#[test]
+fn fatal_conditions_abort_with_their_message() {
+    let runaway = "Error:Thermal Runaway, system stopped! Heater_ID: bed";
+    let sim = Sim::start(SimConfig::new(Flavor::Marlin).with_faults(Faults {
+        fatal_after: Some((20, runaway.to_owned())),
+        ..Faults::default()
+    }));
+    let (text, _) = job(100);
+    match stream(&sim, quick_host(1), &text) {
+        Err(TransportError::Aborted(Abort::Fatal(m))) => {
+            assert!(m.contains("Thermal Runaway"), "{m}")
+        }
+        other => panic!("{other:?}"),
+    }
+    assert!(sim.job().len() <= 21);
+
+    let sim = Sim::start(SimConfig::new(Flavor::Marlin).with_faults(Faults {
+        reset_after: Some(15),
+        ..Faults::default()
+    }));
+    assert!(matches!(
+        stream(&sim, quick_host(1), &text),
+        Err(TransportError::Aborted(Abort::Reset))
+    ));
+    assert!(sim.job().len() <= 16, "never resumed after the reset");
+
+    let sim = Sim::start(SimConfig::new(Flavor::Marlin).with_faults(Faults {
+        disconnect_after: Some(10),
+        ..Faults::default()
+    }));
+    assert!(matches!(
+        stream(&sim, quick_host(1), &text),
+        Err(TransportError::Aborted(Abort::Disconnected(_)))
+    ));
+
+    let sim = Sim::start(SimConfig::new(Flavor::Marlin).with_faults(Faults {
+        silent: true,
+        ..Faults::default()
+    }));
+    assert!(matches!(
+        stream(&sim, quick_host(1), &text),
+        Err(TransportError::Aborted(Abort::NoHandshake(3)))
+    ));
+}
+
+#[test]
+fn lost_acknowledgements_are_recovered_by_the_ok_timeout() {
+    let sim = Sim::start(SimConfig::new(Flavor::Marlin).with_faults(Faults {
+        seed: 3,
+        lose_ok_rate: 0.15,
+        ..Faults::default()
+    }));
+    let (text, want) = job(60);
+    let start = Instant::now();
+    stream(&sim, quick_host(1), &text).unwrap();
+    assert_exactly_once(&sim, &want);
+    assert!(start.elapsed() < Duration::from_secs(30));
+}
+
+fn cleave(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_cleave"))
+        .args(args)
+        .output()
+        .unwrap()
+}
+
+#[test]
+fn cleave_print_streams_a_file_and_says_how_it_went() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("part.gcode");
+    let (text, want) = job(150);
+    std::fs::write(&file, &text).unwrap();
+    let sim = Sim::start(SimConfig::new(Flavor::Marlin).with_faults(Faults {
+        seed: 11,
+        flip_rate: 0.03,
+        ..Faults::default()
+    }));
+    // Through a symlink, as udev rules name printers.
+    let link = dir.path().join("printer");
+    std::os::unix::fs::symlink(sim.path(), &link).unwrap();
+    let out = cleave(&[
+        "print",
+        file.to_str().unwrap(),
+        "--port",
+        link.to_str().unwrap(),
+        "--json",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["ok"], true);
+    assert_eq!(v["lines"], want.len());
+    assert_exactly_once(&sim, &want);
+
+    // A printer that dies mid-job: exit 1 and one line saying why.
+    let sim = Sim::start(SimConfig::new(Flavor::Marlin).with_faults(Faults {
+        fatal_after: Some((
+            30,
+            "Error:MAXTEMP triggered, system stopped! Heater_ID: E0".into(),
+        )),
+        ..Faults::default()
+    }));
+    let out = cleave(&[
+        "print",
+        file.to_str().unwrap(),
+        "--port",
+        sim.path().to_str().unwrap(),
+    ]);
+    assert_eq!(out.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("MAXTEMP") && err.trim().lines().count() == 1,
+        "{err}"
+    );
+
+    let out = cleave(&[
+        "print",
+        file.to_str().unwrap(),
+        "--port",
+        "/dev/no-such-printer",
+    ]);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("/dev/no-such-printer"));
+}
+
+#[test]
+fn cleave_printer_reports_firmware_and_capabilities() {
+    let sim = Sim::start(SimConfig::new(Flavor::Marlin));
+    let out = cleave(&["printer", "--port", sim.path().to_str().unwrap(), "--json"]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert!(v["firmware"].as_str().unwrap().contains("Marlin"));
+    let caps = v["capabilities"].as_array().unwrap();
+    assert!(
+        caps.iter()
+            .any(|c| c["name"] == "EMERGENCY_PARSER" && c["on"] == true),
+        "{v}"
+    );
+}
+
+/// The speed figure for the note: 100k lines at window 1 against a simulator that
+/// answers at once, with the host's own CPU time (run with `--ignored --nocapture`).
+#[test]
+#[ignore = "a measurement, not a check: prints lines/s and the host's CPU share"]
+fn streaming_a_hundred_thousand_lines() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("big.gcode");
+    let (text, want) = job(100_000);
+    std::fs::write(&file, &text).unwrap();
+    let sim = Sim::start(SimConfig::new(Flavor::Marlin));
+    let start = Instant::now();
+    // Reaped by wait4 below, which also gives its CPU time.
+    #[allow(clippy::zombie_processes)]
+    let child = Command::new(env!("CARGO_BIN_EXE_cleave"))
+        .args([
+            "print",
+            file.to_str().unwrap(),
+            "--port",
+            sim.path().to_str().unwrap(),
+            "--json",
+        ])
+        .stdout(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let pid = child.id() as libc::pid_t;
+    let mut status = 0;
+    // SAFETY: wait4 on our own child with valid pointers; rusage is plain data.
+    let mut usage: libc::rusage = unsafe { std::mem::zeroed() };
+    let waited = unsafe { libc::wait4(pid, &mut status, 0, &mut usage) };
+    assert_eq!(waited, pid);
+    let wall = start.elapsed().as_secs_f64();
+    let cpu = usage.ru_utime.tv_sec as f64
+        + usage.ru_utime.tv_usec as f64 * 1e-6
+        + usage.ru_stime.tv_sec as f64
+        + usage.ru_stime.tv_usec as f64 * 1e-6;
+    assert_eq!(sim.job().len(), want.len());
+    println!(
+        "100k lines: {wall:.1} s wall, {:.0} lines/s, host CPU {cpu:.2} s = {:.1} % of one core ({:.1} µs per line)",
+        want.len() as f64 / wall,
+        100.0 * cpu / wall,
+        cpu / want.len() as f64 * 1e6
+    );
+}
