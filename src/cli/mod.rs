@@ -8,6 +8,7 @@ mod decompose;
 mod inspect;
 mod orient;
 mod print;
+mod queue;
 mod watch;
 
 use std::io::Write;
@@ -47,6 +48,8 @@ enum Command {
     Print(print::PrintFileArgs),
     /// Connect to a printer and show its firmware and capabilities.
     Printer(print::PrinterArgs),
+    /// Tell the daemon's print queue that the printer's bed is clear.
+    Queue(queue::QueueArgs),
     /// Run the daemon: every STL dropped into ROOT/inbox comes out in ROOT/outbox.
     Watch(watch::WatchArgs),
 }
@@ -113,6 +116,7 @@ pub fn main() -> ExitCode {
         Command::CheckConfig(a) => done(check_config::run(a)),
         Command::Print(a) => done(print::run_print(a)),
         Command::Printer(a) => done(print::run_printer(a)),
+        Command::Queue(a) => done(queue::run(a)),
         Command::Watch(a) => done(watch::run(a)),
     };
     match result {

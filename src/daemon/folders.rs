@@ -6,19 +6,19 @@ use std::path::{Path, PathBuf};
 
 /// Why a daemon folder could not be used.
 #[derive(Debug, thiserror::Error)]
-#[error("{}: {source}", path.display())]
+#[error("{}: {error}", path.display())]
 pub struct FolderError {
     /// The file or folder.
     pub path: PathBuf,
-    /// What went wrong.
-    pub source: std::io::Error,
+    /// What went wrong (part of the message, so not also a `source`).
+    pub error: std::io::Error,
 }
 
 /// Attaches the path to an I/O error.
 pub(crate) fn at(path: &Path) -> impl FnOnce(std::io::Error) -> FolderError + '_ {
-    move |source| FolderError {
+    move |error| FolderError {
         path: path.to_path_buf(),
-        source,
+        error,
     }
 }
 
@@ -37,6 +37,8 @@ pub struct Folders {
     pub done: PathBuf,
     /// Originals that could not be processed, each with `<name>.error.txt`.
     pub failed: PathBuf,
+    /// G-code claimed for the printer, one folder per print.
+    pub print: PathBuf,
 }
 
 impl Folders {
@@ -49,6 +51,7 @@ impl Folders {
             outbox: root.join("outbox"),
             done: root.join("done"),
             failed: root.join("failed"),
+            print: root.join("print"),
         }
     }
 
@@ -62,6 +65,7 @@ impl Folders {
             &self.outbox,
             &self.done,
             &self.failed,
+            &self.print,
         ] {
             std::fs::create_dir_all(dir).map_err(at(dir))?;
         }
@@ -71,6 +75,12 @@ impl Folders {
         std::fs::write(&probe, b"").map_err(at(&self.root))?;
         let _ = std::fs::remove_file(&probe);
         Ok(())
+    }
+
+    /// The file an operator creates (or `cleave queue continue` writes) once the
+    /// printer's bed is clear for the next print.
+    pub fn bed_cleared(&self) -> PathBuf {
+        self.root.join("bed-cleared")
     }
 
     /// `status.json` in the root.

@@ -13,6 +13,8 @@ use std::time::{Duration, Instant, SystemTime};
 pub enum Kind {
     /// A model to process (`.stl`, any letter case).
     Model,
+    /// G-code for the print queue (`.gcode`, `.gco`, any letter case).
+    Gcode,
     /// Not ours: moved to `failed/` with the reason.
     Rejected,
     /// Hidden or still being written under a temporary name: left alone.
@@ -30,6 +32,10 @@ pub fn classify(name: &str) -> Kind {
         Kind::Ignored
     } else if lower.ends_with(".stl") && lower.len() > 4 {
         Kind::Model
+    } else if (lower.ends_with(".gcode") && lower.len() > 6)
+        || (lower.ends_with(".gco") && lower.len() > 4)
+    {
+        Kind::Gcode
     } else {
         Kind::Rejected
     }
@@ -125,7 +131,17 @@ mod tests {
         for name in ["bunny.stl", "BUNNY.STL", "a.Stl", "x y.stl"] {
             assert_eq!(classify(name), Kind::Model, "{name}");
         }
-        for name in ["model.obj", "notes.txt", "stl", "model.stl.zip", "README"] {
+        for name in ["part.gcode", "PART.GCO"] {
+            assert_eq!(classify(name), Kind::Gcode, "{name}");
+        }
+        for name in [
+            "model.obj",
+            "notes.txt",
+            "stl",
+            "model.stl.zip",
+            "README",
+            "gcode",
+        ] {
             assert_eq!(classify(name), Kind::Rejected, "{name}");
         }
         for name in [

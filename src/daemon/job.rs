@@ -103,12 +103,17 @@ fn new_id() -> String {
 
 /// Claims `file` from the inbox by renaming it into a new work folder.
 pub fn claim(folders: &Folders, file: &Path) -> Result<Job, FolderError> {
+    claim_into(&folders.work, file)
+}
+
+/// Claims `file` by renaming it into a new folder under `base` (`work/` or `print/`).
+pub fn claim_into(base: &Path, file: &Path) -> Result<Job, FolderError> {
     let name = file
         .file_name()
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or_default();
     let id = new_id();
-    let dir = folders.work.join(&id);
+    let dir = base.join(&id);
     std::fs::create_dir(&dir).map_err(at(&dir))?;
     if let Err(e) = std::fs::rename(file, dir.join(&name)) {
         let _ = std::fs::remove_dir(&dir);
@@ -128,7 +133,7 @@ pub fn reject(folders: &Folders, file: &Path, reason: &str) -> Result<PathBuf, F
 
 /// Writes the reason first, then moves the file beside it: a crash in between leaves
 /// the file where it was, to be looked at again.
-fn file_failure(
+pub(crate) fn file_failure(
     folders: &Folders,
     file: &Path,
     name: &str,

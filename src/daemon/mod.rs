@@ -8,5 +8,6 @@ pub mod config;
 pub mod folders;
 pub mod inbox;
 pub mod job;
+pub mod printq;
 pub mod service;
 pub mod status;

@@ -18,21 +18,22 @@ use super::config::Config;
 use super::folders::{FolderError, Folders};
 use super::inbox::{Kind, Settler};
 use super::job::{self, Job, Outcome, Recovered};
+use super::printq;
 use super::status::{Queued, Status};
 
 /// Why the daemon could not run.
 #[derive(Debug, thiserror::Error)]
 pub enum DaemonError {
     /// A daemon folder is missing, unwritable or broken.
-    #[error("daemon folder: {0}")]
+    #[error(transparent)]
     Folder(#[from] FolderError),
     /// The inbox cannot be watched.
-    #[error("cannot watch {}: {source}", path.display())]
+    #[error("cannot watch {}: {error}", path.display())]
     Watch {
         /// The inbox.
         path: PathBuf,
         /// Why.
-        source: notify::Error,
+        error: notify::Error,
     },
     /// The runtime or signal handlers could not be set up.
     #[error("cannot start: {0}")]
@@ -79,6 +80,30 @@ async fn serve(config: Config) -> Result<(), DaemonError> {
         }
     }
 
+    // The print queue, when there is a printer: prints an earlier run left unstarted
+    // go first; a started one is not resent and the bed must be cleared first.
+    let prints = match &config.printer {
+        Some(settings) => {
+            let (again, bed_in_use) = printq::recover(&folders)?;
+            let (tx, rx) = mpsc::unbounded_channel();
+            for j in again {
+                let _ = tx.send(j);
+            }
+            if let Ok(mut s) = status.lock() {
+                s.printer = Some(printq::PrinterStatus::default());
+            }
+            tokio::spawn(printq::run(
+                settings.clone(),
+                folders.clone(),
+                Arc::clone(&status),
+                rx,
+                bed_in_use,
+            ));
+            Some(tx)
+        }
+        None => None,
+    };
+
     // File events only mean "look again"; what to take is decided from the folder.
     let (poke_tx, mut poke_rx) = mpsc::unbounded_channel::<()>();
     let mut watcher = notify_debouncer_full::new_debouncer(
@@ -88,15 +113,15 @@ async fn serve(config: Config) -> Result<(), DaemonError> {
             let _ = poke_tx.send(());
         },
     )
-    .map_err(|source| DaemonError::Watch {
+    .map_err(|error| DaemonError::Watch {
         path: folders.inbox.clone(),
-        source,
+        error,
     })?;
     watcher
         .watch(&folders.inbox, RecursiveMode::NonRecursive)
-        .map_err(|source| DaemonError::Watch {
+        .map_err(|error| DaemonError::Watch {
             path: folders.inbox.clone(),
-            source,
+            error,
         })?;
 
     let mut sigterm = signal(SignalKind::terminate())?;
@@ -131,7 +156,7 @@ async fn serve(config: Config) -> Result<(), DaemonError> {
             for (path, kind) in settler.poll(&folders.inbox, Instant::now()) {
                 settler.forget(&path);
                 changed = true;
-                take(&folders, &status, &mut queue, &path, kind);
+                take(&folders, &status, &mut queue, prints.as_ref(), &path, kind);
             }
         }
         while running < workers {
@@ -171,6 +196,7 @@ fn take(
     folders: &Folders,
     status: &Mutex<Status>,
     queue: &mut VecDeque<Job>,
+    prints: Option<&mpsc::UnboundedSender<Job>>,
     path: &std::path::Path,
     kind: Kind,
 ) {
@@ -178,7 +204,26 @@ fn take(
         .file_name()
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or_default();
+    let reject = |reason: String| match job::reject(folders, path, &reason) {
+        Ok(to) => {
+            warn!(file = %name, reason = %reason, "failed");
+            if let Ok(mut s) = status.lock() {
+                s.fail(None, &name, &reason, &to);
+            }
+        }
+        Err(e) => warn!(file = %name, "could not move to failed/: {e}"),
+    };
     match kind {
+        Kind::Gcode => match prints {
+            Some(tx) => match job::claim_into(&folders.print, path) {
+                Ok(j) => {
+                    info!(job = %j.id, file = %j.name, "queued for the printer");
+                    let _ = tx.send(j);
+                }
+                Err(e) => warn!(file = %name, "could not claim: {e}"),
+            },
+            None => reject("G-code, but no printer is configured ([printer] in the config)".into()),
+        },
         Kind::Model => match job::claim(folders, path) {
             Ok(j) => {
                 info!(job = %j.id, file = %j.name, "claimed");
@@ -192,16 +237,9 @@ fn take(
                 .extension()
                 .map(|e| format!(".{}", e.to_string_lossy()))
                 .unwrap_or_else(|| "no extension".to_owned());
-            let reason = format!("not an STL file ({ext}); cleave takes .stl files");
-            match job::reject(folders, path, &reason) {
-                Ok(to) => {
-                    warn!(file = %name, reason = %reason, "failed");
-                    if let Ok(mut s) = status.lock() {
-                        s.fail(None, &name, &reason, &to);
-                    }
-                }
-                Err(e) => warn!(file = %name, "could not move to failed/: {e}"),
-            }
+            reject(format!(
+                "not an STL file ({ext}); cleave takes .stl files (and .gcode for the printer)"
+            ));
         }
         Kind::Ignored => {}
     }

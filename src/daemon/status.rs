@@ -33,6 +33,9 @@ pub struct Status {
     pub failed: VecDeque<Failed>,
     /// Totals since start.
     pub totals: Totals,
+    /// The print queue, when a printer is configured.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub printer: Option<super::printq::PrinterStatus>,
 }
 
 /// A file not yet running.

@@ -113,7 +113,7 @@ pub async fn run(
     mut host: Host,
     job: Option<&str>,
     mut control: mpsc::UnboundedReceiver<Control>,
-    on_event: &mut dyn FnMut(&Event),
+    on_event: &mut (dyn FnMut(&Event) + Send),
 ) -> Result<Finished, TransportError> {
     let (mut reader, mut writer) = tokio::io::split(port);
     let (line_tx, mut lines) = mpsc::unbounded_channel::<Result<String, String>>();

@@ -482,3 +482,123 @@ fn which(name: &str) -> Result<PathBuf, ()> {
         })
         .ok_or(())
 }
+
+#[test]
+fn dropped_gcode_is_printed_in_turn_after_the_bed_is_cleared() {
+    use crate::printer_sim::{Flavor, Sim, SimConfig};
+    let sim = Sim::start(SimConfig::new(Flavor::Marlin));
+    let root = tempfile::tempdir().unwrap();
+    let printer = format!(
+        "[printer]\nport = {:?}\nok_timeout_seconds = 1.0\nconfirm_bed_clear = true\n",
+        sim.path().display().to_string()
+    );
+    let d = Daemon::start(root.path(), &format!("settle_seconds = 0.3\n{printer}"));
+    let job = |tag: &str| {
+        (0..40)
+            .map(|i| format!("G1 X{i} Y{tag}\n"))
+            .collect::<String>()
+    };
+    std::fs::write(d.dir("inbox").join("first.gcode"), job("1")).unwrap();
+    d.wait_for("the first print", Duration::from_secs(30), |d| {
+        d.names("done") == ["first.gcode"]
+    });
+    std::fs::write(d.dir("inbox").join("second.GCODE"), job("2")).unwrap();
+    d.wait_for(
+        "the queue to wait for the bed",
+        Duration::from_secs(10),
+        |d| {
+            d.status().is_some_and(|s| {
+                s["printer"]["state"] == "waiting for the bed to be cleared"
+                    && s["printer"]["queued"]
+                        .as_array()
+                        .is_some_and(|q| q.len() == 1)
+            })
+        },
+    );
+    std::thread::sleep(Duration::from_millis(500));
+    let first: Vec<String> = job("1")
+        .lines()
+        .map(str::to_owned)
+        .chain(["M400".to_owned()])
+        .collect();
+    assert_eq!(
+        sim.job(),
+        first,
+        "nothing of the second before the bed is cleared"
+    );
+    let out = Command::new(env!("CARGO_BIN_EXE_cleave"))
+        .args(["queue", "continue", "--root"])
+        .arg(root.path())
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    d.wait_for("the second print", Duration::from_secs(30), |d| {
+        d.names("done").len() == 2
+    });
+    let mut both = first.clone();
+    both.extend(
+        job("2")
+            .lines()
+            .map(str::to_owned)
+            .chain(["M400".to_owned()]),
+    );
+    assert_eq!(sim.job(), both, "each line once, in order, file after file");
+    // status.json follows within a second.
+    d.wait_for("the status", Duration::from_secs(5), |d| {
+        d.status().is_some_and(|s| {
+            s["printer"]["done"]
+                .as_array()
+                .is_some_and(|a| a.len() == 2)
+        })
+    });
+    assert_eq!(d.status().unwrap()["printer"]["done"][0]["lines"], 41);
+    assert!(d.names("print").is_empty());
+}
+
+#[test]
+fn a_print_interrupted_by_a_crash_is_not_sent_again() {
+    use crate::printer_sim::{Faults, Flavor, Sim, SimConfig};
+    // Each command takes a moment, so the kill lands in the middle of the print.
+    let sim = Sim::start(SimConfig::new(Flavor::Marlin).with_faults(Faults {
+        command_time: Duration::from_millis(20),
+        ..Faults::default()
+    }));
+    let root = tempfile::tempdir().unwrap();
+    let config = format!(
+        "settle_seconds = 0.3\n[printer]\nport = {:?}\nconfirm_bed_clear = false\n",
+        sim.path().display().to_string()
+    );
+    let mut d = Daemon::start(root.path(), &config);
+    let text: String = (0..200).map(|i| format!("G1 X{i}\n")).collect();
+    std::fs::write(d.dir("inbox").join("long.gcode"), &text).unwrap();
+    d.wait_for("the print to start", Duration::from_secs(20), |_| {
+        sim.job().len() > 5
+    });
+    d.signal("-KILL");
+    let sent_before = sim.job().len();
+    assert!(sent_before < 201, "the print finished before the kill");
+    d.spawn();
+    d.wait_for(
+        "the interrupted print to fail",
+        Duration::from_secs(20),
+        |d| {
+            d.names("failed")
+                .contains(&"long.gcode.error.txt".to_owned())
+        },
+    );
+    let note = std::fs::read_to_string(d.dir("failed").join("long.gcode.error.txt")).unwrap();
+    assert!(note.contains("partly done"), "{note}");
+    std::thread::sleep(Duration::from_millis(800));
+    assert!(
+        sim.job().len() <= sent_before + 1,
+        "nothing resent after the restart"
+    );
+    assert_eq!(
+        d.status().unwrap()["printer"]["state"],
+        "waiting for the bed to be cleared"
+    );
+}

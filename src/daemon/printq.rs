@@ -1,0 +1,252 @@
+//! The print queue: G-code claimed into `print/<id>/` is streamed to the printer one
+//! file after another; after each print the queue waits until the operator says the
+//! bed is clear (unless configured otherwise).
+//!
+//! A print folder gets the marker `.started` before the first byte goes to the
+//! printer. A restart never sends a started print again: the printer may have laid
+//! down part of it, so it goes to `failed/` saying so, and the queue waits for the bed
+//! to be cleared. Prints not yet started are queued again.
+
+use std::collections::VecDeque;
+use std::path::PathBuf;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use serde::Serialize;
+use tokio::sync::mpsc;
+use tracing::{info, warn};
+
+use super::config::PrinterSettings;
+use super::folders::{FolderError, Folders, at, move_into, write_atomic};
+use super::job::{Job, file_failure};
+use super::status::Status;
+use crate::printer::transport::{self, TransportError};
+use crate::printer::{Event, Host};
+
+/// The marker of a print that may have reached the printer.
+const STARTED: &str = ".started";
+/// How often the queue looks for the bed-cleared confirmation.
+const BED_POLL: Duration = Duration::from_millis(250);
+/// Prints kept in the status file's history.
+const HISTORY: usize = 50;
+
+/// The printer's part of `status.json`.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct PrinterStatus {
+    /// `idle`, `printing`, `waiting for the bed to be cleared`.
+    pub state: String,
+    /// The port.
+    pub port: String,
+    /// The print running now.
+    pub printing: Option<Printing>,
+    /// Files waiting for their turn.
+    pub queued: Vec<String>,
+    /// Finished prints, newest first.
+    pub done: VecDeque<Printed>,
+    /// Failed prints, newest first.
+    pub failed: VecDeque<PrintFailed>,
+}
+
+/// The print running now.
+#[derive(Clone, Debug, Serialize)]
+pub struct Printing {
+    /// The file.
+    pub file: String,
+    /// Lines acknowledged.
+    pub acked: usize,
+    /// Lines in the job.
+    pub total: usize,
+}
+
+/// A finished print.
+#[derive(Clone, Debug, Serialize)]
+pub struct Printed {
+    /// The file.
+    pub file: String,
+    /// Lines acknowledged.
+    pub lines: usize,
+    /// Seconds it took.
+    pub seconds: f64,
+}
+
+/// A failed print.
+#[derive(Clone, Debug, Serialize)]
+pub struct PrintFailed {
+    /// The file.
+    pub file: String,
+    /// Why.
+    pub reason: String,
+}
+
+/// Finds the prints an earlier run left in `print/`: started ones fail (returned
+/// `true`: the bed may not be clear), the others come back in order.
+pub fn recover(folders: &Folders) -> Result<(Vec<Job>, bool), FolderError> {
+    let mut dirs: Vec<PathBuf> = std::fs::read_dir(&folders.print)
+        .map_err(at(&folders.print))?
+        .flatten()
+        .map(|e| e.path())
+        .filter(|p| p.is_dir())
+        .collect();
+    dirs.sort();
+    let mut again = Vec::new();
+    let mut bed_in_use = false;
+    for dir in dirs {
+        let id = dir
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        let name = std::fs::read_dir(&dir)
+            .map_err(at(&dir))?
+            .flatten()
+            .map(|e| e.file_name().to_string_lossy().into_owned())
+            .find(|n| !n.starts_with('.'));
+        let Some(name) = name else {
+            std::fs::remove_dir_all(&dir).map_err(at(&dir))?;
+            continue;
+        };
+        let job = Job { id, dir, name };
+        if job.dir.join(STARTED).exists() {
+            let reason = "the daemon stopped while this was printing; the print may be partly done, so it \
+                          is not sent again on its own. Clear the bed and drop the file in again to reprint it.";
+            file_failure(folders, &job.input(), &job.name, reason)?;
+            std::fs::remove_dir_all(&job.dir).map_err(at(&job.dir))?;
+            warn!(file = %job.name, "interrupted print not resent");
+            bed_in_use = true;
+        } else {
+            again.push(job);
+        }
+    }
+    Ok((again, bed_in_use))
+}
+
+/// Runs the queue: takes claimed prints from `jobs` in order, forever.
+pub async fn run(
+    settings: PrinterSettings,
+    folders: Folders,
+    status: Arc<Mutex<Status>>,
+    mut jobs: mpsc::UnboundedReceiver<Job>,
+    mut bed_in_use: bool,
+) {
+    let port = settings.port.display().to_string();
+    let set = |f: &dyn Fn(&mut PrinterStatus)| {
+        if let Ok(mut s) = status.lock() {
+            let p = s.printer.get_or_insert_with(PrinterStatus::default);
+            p.port = port.clone();
+            f(p);
+        }
+    };
+    let mut waiting: VecDeque<Job> = VecDeque::new();
+    loop {
+        set(&|p| {
+            p.queued = waiting.iter().map(|j| j.name.clone()).collect();
+            p.state = if bed_in_use {
+                "waiting for the bed to be cleared"
+            } else {
+                "idle"
+            }
+            .into();
+        });
+        if bed_in_use {
+            // The operator's word that the last print is off the bed.
+            tokio::select! {
+                Some(job) = jobs.recv() => { waiting.push_back(job); continue; }
+                _ = tokio::time::sleep(BED_POLL) => {}
+            }
+            if std::fs::remove_file(folders.bed_cleared()).is_ok() {
+                info!("bed cleared: the next print may start");
+                bed_in_use = false;
+            }
+            continue;
+        }
+        let job = match waiting.pop_front() {
+            Some(job) => job,
+            None => match jobs.recv().await {
+                Some(job) => job,
+                None => return,
+            },
+        };
+        // A confirmation left over from before is not one for the print to come.
+        let _ = std::fs::remove_file(folders.bed_cleared());
+        set(&|p| {
+            p.state = "printing".into();
+            p.printing = Some(Printing {
+                file: job.name.clone(),
+                acked: 0,
+                total: 0,
+            });
+        });
+        info!(file = %job.name, port = %port, "printing");
+        let started = Instant::now();
+        let outcome = print_one(&settings, &job, &status).await;
+        let seconds = started.elapsed().as_secs_f64();
+        match outcome {
+            Ok(lines) => {
+                let moved = move_into(&job.input(), &folders.done, &job.name);
+                let _ = std::fs::remove_dir_all(&job.dir);
+                info!(file = %job.name, lines, seconds = %format!("{seconds:.1}"), "printed");
+                if let Err(e) = moved {
+                    warn!(file = %job.name, "printed, but cannot move it to done/: {e}");
+                }
+                set(&|p| {
+                    p.done.push_front(Printed {
+                        file: job.name.clone(),
+                        lines,
+                        seconds,
+                    });
+                    p.done.truncate(HISTORY);
+                });
+            }
+            Err(reason) => {
+                warn!(file = %job.name, reason = %reason, "print failed");
+                if let Err(e) = file_failure(&folders, &job.input(), &job.name, &reason) {
+                    warn!(file = %job.name, "cannot move it to failed/: {e}");
+                }
+                let _ = std::fs::remove_dir_all(&job.dir);
+                set(&|p| {
+                    p.failed.push_front(PrintFailed {
+                        file: job.name.clone(),
+                        reason: reason.clone(),
+                    });
+                    p.failed.truncate(HISTORY);
+                });
+            }
+        }
+        set(&|p| p.printing = None);
+        bed_in_use = settings.confirm_bed_clear;
+    }
+}
+
+/// Streams one claimed file; the lines acknowledged, or why it failed.
+async fn print_one(
+    settings: &PrinterSettings,
+    job: &Job,
+    status: &Mutex<Status>,
+) -> Result<usize, String> {
+    let bytes = std::fs::read(job.input()).map_err(|e| format!("cannot read the file: {e}"))?;
+    let text = String::from_utf8_lossy(&bytes).into_owned();
+    write_atomic(&job.dir.join(STARTED), b"").map_err(|e| e.to_string())?;
+    let port = transport::open(&settings.port, settings.baud).map_err(|e| e.to_string())?;
+    let (_control, rx) = mpsc::unbounded_channel();
+    let mut on_event = |e: &Event| {
+        if let Event::Progress { acked, total } = e
+            && let Ok(mut s) = status.lock()
+            && let Some(p) = s.printer.as_mut().and_then(|p| p.printing.as_mut())
+        {
+            p.acked = *acked;
+            p.total = *total;
+        }
+    };
+    match transport::run(
+        port,
+        Host::new(settings.host_config()),
+        Some(&text),
+        rx,
+        &mut on_event,
+    )
+    .await
+    {
+        Ok(done) => Ok(done.lines),
+        Err(TransportError::Cancelled) => Err("cancelled".into()),
+        Err(e) => Err(e.to_string()),
+    }
+}
