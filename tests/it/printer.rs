@@ -307,46 +307,57 @@ fn cleave_printer_reports_firmware_and_capabilities() {
     );
 }
 
-/// The speed figure for the note: 100k lines at window 1 against a simulator that
-/// answers at once, with the host's own CPU time (run with `--ignored --nocapture`).
+/// The speed figures for the note: 100k lines at window 1 against a simulator that
+/// answers at once, and 20k against one that takes 1 ms per command (a busy printer),
+/// each with the host's own CPU time (run with `--ignored --nocapture`).
 #[test]
 #[ignore = "a measurement, not a check: prints lines/s and the host's CPU share"]
 fn streaming_a_hundred_thousand_lines() {
-    let dir = tempfile::tempdir().unwrap();
-    let file = dir.path().join("big.gcode");
-    let (text, want) = job(100_000);
-    std::fs::write(&file, &text).unwrap();
-    let sim = Sim::start(SimConfig::new(Flavor::Marlin));
-    let start = Instant::now();
-    // Reaped by wait4 below, which also gives its CPU time.
-    #[allow(clippy::zombie_processes)]
-    let child = Command::new(env!("CARGO_BIN_EXE_cleave"))
-        .args([
-            "print",
-            file.to_str().unwrap(),
-            "--port",
-            sim.path().to_str().unwrap(),
-            "--json",
-        ])
-        .stdout(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
-    let pid = child.id() as libc::pid_t;
-    let mut status = 0;
-    // SAFETY: wait4 on our own child with valid pointers; rusage is plain data.
-    let mut usage: libc::rusage = unsafe { std::mem::zeroed() };
-    let waited = unsafe { libc::wait4(pid, &mut status, 0, &mut usage) };
-    assert_eq!(waited, pid);
-    let wall = start.elapsed().as_secs_f64();
-    let cpu = usage.ru_utime.tv_sec as f64
-        + usage.ru_utime.tv_usec as f64 * 1e-6
-        + usage.ru_stime.tv_sec as f64
-        + usage.ru_stime.tv_usec as f64 * 1e-6;
-    assert_eq!(sim.job().len(), want.len());
-    println!(
-        "100k lines: {wall:.1} s wall, {:.0} lines/s, host CPU {cpu:.2} s = {:.1} % of one core ({:.1} µs per line)",
-        want.len() as f64 / wall,
-        100.0 * cpu / wall,
-        cpu / want.len() as f64 * 1e6
-    );
+    for (lines, command_time) in [
+        (100_000, Duration::ZERO),
+        (20_000, Duration::from_millis(1)),
+    ] {
+        let dir = tempfile::tempdir().unwrap();
+        let file = dir.path().join("big.gcode");
+        let (text, want) = job(lines);
+        std::fs::write(&file, &text).unwrap();
+        let sim = Sim::start(SimConfig::new(Flavor::Marlin).with_faults(Faults {
+            command_time,
+            ..Faults::default()
+        }));
+        let start = Instant::now();
+        // Reaped by wait4 below, which also gives its CPU time.
+        #[allow(clippy::zombie_processes)]
+        let child = Command::new(env!("CARGO_BIN_EXE_cleave"))
+            .args([
+                "print",
+                file.to_str().unwrap(),
+                "--port",
+                sim.path().to_str().unwrap(),
+                "--json",
+            ])
+            .stdout(std::process::Stdio::piped())
+            .spawn()
+            .unwrap();
+        let pid = child.id() as libc::pid_t;
+        let mut status = 0;
+        // SAFETY: wait4 on our own child with valid pointers; rusage is plain data.
+        let mut usage: libc::rusage = unsafe { std::mem::zeroed() };
+        let waited = unsafe { libc::wait4(pid, &mut status, 0, &mut usage) };
+        assert_eq!(waited, pid);
+        let wall = start.elapsed().as_secs_f64();
+        let cpu = usage.ru_utime.tv_sec as f64
+            + usage.ru_utime.tv_usec as f64 * 1e-6
+            + usage.ru_stime.tv_sec as f64
+            + usage.ru_stime.tv_usec as f64 * 1e-6;
+        assert_eq!(sim.job().len(), want.len());
+        println!(
+            "{} lines, {:?} per command: {wall:.1} s wall, {:.0} lines/s, host CPU {cpu:.2} s = {:.1} % of one core ({:.1} µs per line)",
+            want.len(),
+            command_time,
+            want.len() as f64 / wall,
+            100.0 * cpu / wall,
+            cpu / want.len() as f64 * 1e6
+        );
+    }
 }
