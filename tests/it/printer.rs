@@ -33,6 +33,9 @@ fn quick_host(window: usize) -> HostConfig {
         ok_timeout: Duration::from_millis(300),
         boot_wait: Duration::from_millis(1500),
         hello_timeout: Duration::from_millis(700),
+        // At the fault rates of the property test three hellos all fail about once in
+        // 700 runs (a legitimate "no answer"); five make that once in 60,000.
+        hellos: 5,
         // The sim's long commands take 200 ms; a lost ok after one is found in 3 s.
         long_timeout: Duration::from_secs(3),
         ..HostConfig::default()
@@ -201,7 +204,7 @@ fn fatal_conditions_abort_with_their_message() {
     }));
     assert!(matches!(
         stream(&sim, quick_host(1), &text),
-        Err(TransportError::Aborted(Abort::NoHandshake(3)))
+        Err(TransportError::Aborted(Abort::NoHandshake(5)))
     ));
 }
 
