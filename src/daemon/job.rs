@@ -91,9 +91,7 @@ pub struct Done {
 /// A fresh job id: time-ordered, unique within the root.
 fn new_id() -> String {
     static NEXT: AtomicU64 = AtomicU64::new(0);
-    let secs = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map_or(0, |d| d.as_secs());
+    let secs = super::status::unix_now();
     format!(
         "{secs}-{}-{}",
         std::process::id(),
@@ -246,6 +244,35 @@ fn remove_work(job: &Job) -> Result<(), FolderError> {
     std::fs::remove_dir_all(&job.dir).map_err(at(&job.dir))
 }
 
+/// The job folders under `base` (`work/` or `print/`), oldest first, each with its id
+/// and the input file it holds (the one name not starting with a dot), if any.
+pub(crate) fn claimed_folders(
+    base: &Path,
+) -> Result<Vec<(PathBuf, String, Option<String>)>, FolderError> {
+    let mut dirs: Vec<PathBuf> = std::fs::read_dir(base)
+        .map_err(at(base))?
+        .flatten()
+        .map(|e| e.path())
+        .filter(|p| p.is_dir())
+        .collect();
+    dirs.sort();
+    dirs.into_iter()
+        .map(|dir| {
+            let id = dir
+                .file_name()
+                .map(|n| n.to_string_lossy().into_owned())
+                .unwrap_or_default();
+            let input = std::fs::read_dir(&dir)
+                .map_err(at(&dir))?
+                .flatten()
+                .filter(|e| e.path().is_file())
+                .map(|e| e.file_name().to_string_lossy().into_owned())
+                .find(|n| !n.starts_with('.'));
+            Ok((dir, id, input))
+        })
+        .collect()
+}
+
 /// What [`recover`] did with one work folder.
 #[derive(Clone, Debug, PartialEq)]
 pub enum Recovered {
@@ -260,25 +287,8 @@ pub enum Recovered {
 /// Looks at every folder left in `work/` by an earlier run and finishes what was
 /// computed; returns the jobs to run again, oldest first.
 pub fn recover(folders: &Folders) -> Result<Vec<Recovered>, FolderError> {
-    let mut dirs: Vec<PathBuf> = std::fs::read_dir(&folders.work)
-        .map_err(at(&folders.work))?
-        .flatten()
-        .map(|e| e.path())
-        .filter(|p| p.is_dir())
-        .collect();
-    dirs.sort();
     let mut recovered = Vec::new();
-    for dir in dirs {
-        let id = dir
-            .file_name()
-            .map(|n| n.to_string_lossy().into_owned())
-            .unwrap_or_default();
-        let input = std::fs::read_dir(&dir)
-            .map_err(at(&dir))?
-            .flatten()
-            .filter(|e| e.path().is_file())
-            .map(|e| e.file_name().to_string_lossy().into_owned())
-            .find(|n| !n.starts_with('.'));
+    for (dir, id, input) in claimed_folders(&folders.work)? {
         let published = dir.join(PUBLISHED).exists();
         let name = match input {
             Some(name) => name,

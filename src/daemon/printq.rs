@@ -8,7 +8,6 @@
 //! to be cleared. Prints not yet started are queued again.
 
 use std::collections::VecDeque;
-use std::path::PathBuf;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
@@ -18,7 +17,7 @@ use tracing::{info, warn};
 
 use super::config::PrinterSettings;
 use super::folders::{FolderError, Folders, at, move_into, write_atomic};
-use super::job::{Job, file_failure};
+use super::job::{Job, claimed_folders, file_failure};
 use super::status::Status;
 use crate::printer::transport::{self, TransportError};
 use crate::printer::{Event, Host};
@@ -81,25 +80,9 @@ pub struct PrintFailed {
 /// Finds the prints an earlier run left in `print/`: started ones fail (returned
 /// `true`: the bed may not be clear), the others come back in order.
 pub fn recover(folders: &Folders) -> Result<(Vec<Job>, bool), FolderError> {
-    let mut dirs: Vec<PathBuf> = std::fs::read_dir(&folders.print)
-        .map_err(at(&folders.print))?
-        .flatten()
-        .map(|e| e.path())
-        .filter(|p| p.is_dir())
-        .collect();
-    dirs.sort();
     let mut again = Vec::new();
     let mut bed_in_use = false;
-    for dir in dirs {
-        let id = dir
-            .file_name()
-            .map(|n| n.to_string_lossy().into_owned())
-            .unwrap_or_default();
-        let name = std::fs::read_dir(&dir)
-            .map_err(at(&dir))?
-            .flatten()
-            .map(|e| e.file_name().to_string_lossy().into_owned())
-            .find(|n| !n.starts_with('.'));
+    for (dir, id, name) in claimed_folders(&folders.print)? {
         let Some(name) = name else {
             std::fs::remove_dir_all(&dir).map_err(at(&dir))?;
             continue;
