@@ -19,3 +19,5 @@ pub mod printability;
 pub mod printer;
 pub mod report;
 pub mod search;
+pub mod slicer;
+pub mod slicing;

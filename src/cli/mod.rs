@@ -9,6 +9,7 @@ mod inspect;
 mod orient;
 mod print;
 mod queue;
+mod verify;
 mod watch;
 
 use std::io::Write;
@@ -50,6 +51,8 @@ enum Command {
     Printer(print::PrinterArgs),
     /// Tell the daemon's print queue that the printer's bed is clear.
     Queue(queue::QueueArgs),
+    /// Slice a result into G-code and measure the support material the cut saves.
+    Verify(verify::VerifyArgs),
     /// Run the daemon: every STL dropped into ROOT/inbox comes out in ROOT/outbox.
     Watch(watch::WatchArgs),
 }
@@ -117,6 +120,7 @@ pub fn main() -> ExitCode {
         Command::Print(a) => done(print::run_print(a)),
         Command::Printer(a) => done(print::run_printer(a)),
         Command::Queue(a) => done(queue::run(a)),
+        Command::Verify(a) => done(verify::run(a)),
         Command::Watch(a) => done(watch::run(a)),
     };
     match result {

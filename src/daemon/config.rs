@@ -53,6 +53,71 @@ pub struct Config {
     /// without it they are refused.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub printer: Option<PrinterSettings>,
+    /// The slicer every result is sliced with (`[slicer]`); without it results hold
+    /// pieces only.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub slicer: Option<SlicerSettings>,
+}
+
+/// The slicer results are sliced with (`[slicer]`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SlicerSettings {
+    /// The program: a path, or a name looked up on `PATH`.
+    pub executable: PathBuf,
+    /// Its arguments; `{input}`, `{output}`, `{config}` and `{support}` stand for
+    /// whole arguments (see [`crate::slicer`]).
+    pub arguments: Vec<String>,
+    /// A PrusaSlicer profile (`.ini`); without one cleave writes one for the build
+    /// volume.
+    pub profile: Option<PathBuf>,
+    /// A slice taking longer is stopped and counts as failed (s).
+    pub timeout_seconds: f64,
+    /// Also arrange the pieces on as few beds as they fit, and slice each bed.
+    pub plates: bool,
+    /// Clearance between pieces on a plate and from the bed's edge (mm).
+    pub plate_gap_mm: f64,
+    /// Measure the support saved: slice the original with support, and the pieces
+    /// with support too.
+    pub verify: bool,
+}
+
+impl Default for SlicerSettings {
+    fn default() -> Self {
+        let slicer = crate::slicer::Slicer::default();
+        let options = crate::slicing::SlicingOptions::default();
+        SlicerSettings {
+            executable: slicer.executable,
+            arguments: slicer.arguments,
+            profile: slicer.profile,
+            timeout_seconds: slicer.timeout.as_secs_f64(),
+            plates: options.plates,
+            plate_gap_mm: options.plate_gap_mm,
+            verify: options.verify,
+        }
+    }
+}
+
+impl SlicerSettings {
+    /// The slicer these describe, for a printer of `build_volume_mm`.
+    pub fn slicer(&self, build_volume_mm: [f64; 3]) -> crate::slicer::Slicer {
+        crate::slicer::Slicer {
+            executable: self.executable.clone(),
+            arguments: self.arguments.clone(),
+            profile: self.profile.clone(),
+            timeout: seconds(self.timeout_seconds),
+            build_volume: DVec3::from(build_volume_mm),
+        }
+    }
+
+    /// What is sliced besides the pieces.
+    pub fn options(&self) -> crate::slicing::SlicingOptions {
+        crate::slicing::SlicingOptions {
+            plates: self.plates,
+            verify: self.verify,
+            plate_gap_mm: self.plate_gap_mm,
+        }
+    }
 }
 
 /// The serial printer of the print queue (`[printer]`).
@@ -74,6 +139,8 @@ pub struct PrinterSettings {
     /// After each print, wait until the operator says the bed is clear
     /// (`cleave queue continue`, or a file named `bed-cleared` in the root).
     pub confirm_bed_clear: bool,
+    /// Queue the plates sliced from every dropped model (needs `[slicer]`).
+    pub auto_print: bool,
 }
 
 impl Default for PrinterSettings {
@@ -87,6 +154,7 @@ impl Default for PrinterSettings {
             ok_timeout_seconds: host.ok_timeout.as_secs_f64(),
             end_script: host.end_script,
             confirm_bed_clear: true,
+            auto_print: false,
         }
     }
 }
@@ -117,6 +185,7 @@ impl Default for Config {
             search: SearchSettings::default(),
             log: LogSettings::default(),
             printer: None,
+            slicer: None,
         }
     }
 }
@@ -363,6 +432,48 @@ impl Config {
                 "a positive number of seconds",
                 p.ok_timeout_seconds,
             )?;
+            check(
+                !p.auto_print || self.slicer.is_some(),
+                "printer.auto_print",
+                "false without a [slicer] section (only sliced plates can be printed)",
+                p.auto_print,
+            )?;
+        }
+        if let Some(sl) = &self.slicer {
+            check(
+                !sl.executable.as_os_str().is_empty(),
+                "slicer.executable",
+                "a program",
+                "\"\"",
+            )?;
+            if let Err(e) = crate::slicer::check_arguments(&sl.arguments) {
+                return Err(ConfigError::OutOfRange {
+                    at: None,
+                    key: "slicer.arguments",
+                    expected: "whole arguments, with {input}, {output} and {support}",
+                    found: e.to_string(),
+                });
+            }
+            check(
+                positive(sl.timeout_seconds),
+                "slicer.timeout_seconds",
+                "a positive number of seconds",
+                sl.timeout_seconds,
+            )?;
+            check(
+                non_negative(sl.plate_gap_mm),
+                "slicer.plate_gap_mm",
+                "a non-negative length (mm)",
+                sl.plate_gap_mm,
+            )?;
+            if let Some(profile) = &sl.profile {
+                check(
+                    profile.is_file(),
+                    "slicer.profile",
+                    "an existing PrusaSlicer .ini file",
+                    profile.display(),
+                )?;
+            }
         }
         Ok(())
     }
@@ -848,18 +959,27 @@ mod tests {
         assert_eq!(c.decompose_config(b"any"), expected);
     }
 
-    #[test]
-    fn the_examples_printer_section_uncommented_is_the_default() {
+    /// A commented-out `[name]` section of the example, uncommented (up to the next
+    /// blank line).
+    fn example_section(name: &str) -> String {
         let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("config/cleave.toml");
         let text = std::fs::read_to_string(path).unwrap();
+        let header = format!("# [{name}]");
         let section: String = text
             .lines()
-            .skip_while(|l| *l != "# [printer]")
+            .skip_while(|l| *l != header)
+            .take_while(|l| !l.is_empty())
             .filter_map(|l| l.strip_prefix("# ").or_else(|| (l == "#").then_some("")))
             .filter(|l| !l.starts_with('#'))
             .map(|l| format!("{l}\n"))
             .collect();
-        assert!(section.starts_with("[printer]"), "{section}");
+        assert!(section.starts_with(&header[2..]), "{section}");
+        section
+    }
+
+    #[test]
+    fn the_examples_printer_section_uncommented_is_the_default() {
+        let section = example_section("printer");
         let c = parse(&section).unwrap_or_else(|e| panic!("{e}\n{section}"));
         assert_eq!(c.printer, Some(PrinterSettings::default()));
         let e = parse("[printer]\nwindow = 0\n").unwrap_err().to_string();
@@ -868,6 +988,45 @@ mod tests {
             "{e}"
         );
         assert!(parse("[printer]\nspeed = 3\n").is_err());
+        let e = parse("[printer]\nauto_print = true\n")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("auto_print") && e.contains("[slicer]"), "{e}");
+        let both = parse("[printer]\nauto_print = true\n[slicer]\n").unwrap();
+        assert!(both.printer.unwrap().auto_print);
+    }
+
+    #[test]
+    fn the_examples_slicer_section_uncommented_is_the_default() {
+        let section = example_section("slicer");
+        let c = parse(&section).unwrap_or_else(|e| panic!("{e}\n{section}"));
+        assert_eq!(c.slicer, Some(SlicerSettings::default()));
+        for (text, needle) in [
+            (
+                "arguments = [\"{input}\", \"-o\", \"{output}\"]",
+                "lack {support}",
+            ),
+            (
+                "arguments = [\"{input}\", \"--output={output}\", \"{support}\"]",
+                "whole argument",
+            ),
+            (
+                "arguments = [\"{inptu}\", \"{output}\", \"{support}\"]",
+                "not a placeholder",
+            ),
+            ("timeout_seconds = 0", "timeout_seconds"),
+            (
+                "profile = \"/nonexistent/printer.ini\"",
+                "existing PrusaSlicer .ini",
+            ),
+            ("executable = \"\"", "executable"),
+        ] {
+            let e = parse(&format!("[slicer]\n{text}\n"))
+                .unwrap_err()
+                .to_string();
+            assert!(e.contains(needle) && e.contains(":2:"), "{text}: {e}");
+        }
+        assert!(parse("[slicer]\nshell = true\n").is_err());
     }
 
     #[test]

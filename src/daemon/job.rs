@@ -6,9 +6,12 @@
 //! built, and the marker `.published` once the result has been handed over. Each step
 //! is a rename, and [`recover`] reads from what is there which step a crash interrupted:
 //!
+//! With a slicer configured, the result is built and sliced in `stage/` and renamed
+//! into `out/` once sliced, so a complete `out/<model>/` is always a sliced one.
+//!
 //! | in `work/<id>/`                     | meaning                     | on restart         |
 //! |-------------------------------------|-----------------------------|--------------------|
-//! | input, no complete result           | computing (or not started)  | redo               |
+//! | input, no complete result in `out/` | computing (or not started)  | redo               |
 //! | input, `out/<model>/` complete      | computed, not yet published | publish, finish    |
 //! | `.published`, `out/` empty          | published                   | finish             |
 //! | nothing of the above                | nothing left to do          | remove the folder  |
@@ -28,6 +31,8 @@ use crate::search::Progress;
 const PUBLISHED: &str = ".published";
 /// The folder a result is built in.
 const OUT: &str = "out";
+/// The folder a result is sliced in before it moves to [`OUT`].
+const STAGE: &str = "stage";
 
 /// A claimed job.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -86,14 +91,47 @@ pub struct Done {
     pub overhang_after_mm2: f64,
     /// Time the job took (s).
     pub seconds: f64,
+    /// How slicing went.
+    pub slicing: Slicing,
+    /// Prints queued for the printer (`auto_print`), in order.
+    pub prints: Vec<Job>,
+}
+
+/// How slicing a result went.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Slicing {
+    /// No slicer is configured.
+    Off,
+    /// Every piece (and plate) has its G-code.
+    Sliced {
+        /// The G-code of the plates (or of the pieces, without plates), relative to
+        /// the result folder, in print order.
+        prints: Vec<String>,
+        /// The support saved, when verified.
+        saving: Option<crate::slicing::SupportSaving>,
+    },
+    /// The slicer failed; the pieces are there without G-code.
+    Failed(String),
+}
+
+impl Slicing {
+    /// `off`, `ok` or `failed (reason)`, as the status file and the log say it.
+    pub fn summary(&self) -> String {
+        match self {
+            Slicing::Off => "off".to_owned(),
+            Slicing::Sliced { .. } => "ok".to_owned(),
+            Slicing::Failed(reason) => format!("failed ({reason})"),
+        }
+    }
 }
 
 /// A fresh job id: time-ordered, unique within the root.
 fn new_id() -> String {
     static NEXT: AtomicU64 = AtomicU64::new(0);
     let secs = super::status::unix_now();
+    // Zero-padded so that folders sort in the order they were made.
     format!(
-        "{secs}-{}-{}",
+        "{secs}-{}-{:06}",
         std::process::id(),
         NEXT.fetch_add(1, Ordering::Relaxed)
     )
@@ -162,14 +200,24 @@ pub fn run(
     progress: &mut dyn FnMut(Progress),
 ) -> Result<Outcome, FolderError> {
     let start = Instant::now();
-    let out = job.dir.join(OUT);
-    if out.exists() {
-        std::fs::remove_dir_all(&out).map_err(at(&out))?;
+    for leftover in [job.dir.join(OUT), job.dir.join(STAGE)] {
+        if leftover.exists() {
+            std::fs::remove_dir_all(&leftover).map_err(at(&leftover))?;
+        }
     }
-    match compute(job, config, &out, progress) {
+    match compute(job, config, progress) {
         Ok(mut done) => {
             (done.result, done.original) = publish(folders, job)?;
             done.seconds = start.elapsed().as_secs_f64();
+            if let (Some(printer), Slicing::Sliced { prints, .. }) =
+                (&config.printer, &done.slicing)
+                && printer.auto_print
+            {
+                for file in prints {
+                    done.prints
+                        .push(claim_copy(&folders.print, &done.result.join(file))?);
+                }
+            }
             Ok(Outcome::Done(done))
         }
         Err(reason) => {
@@ -187,21 +235,35 @@ pub fn fail(folders: &Folders, job: &Job, reason: &str) -> Result<PathBuf, Folde
     Ok(moved_to)
 }
 
-/// Decomposes the input and writes the result into `out/<model>/`; the reason on
-/// failure. The paths of the facts returned are filled in by publishing.
-fn compute(
-    job: &Job,
-    config: &Config,
-    out: &Path,
-    progress: &mut dyn FnMut(Progress),
-) -> Result<Done, String> {
+/// Decomposes the input and writes the result into `out/<model>/`, sliced when a
+/// slicer is configured; the reason on failure. The paths of the facts returned are
+/// filled in by publishing.
+fn compute(job: &Job, config: &Config, progress: &mut dyn FnMut(Progress)) -> Result<Done, String> {
+    let out = job.dir.join(OUT);
+    let stage = job.dir.join(STAGE);
     let input = job.input();
     let bytes = std::fs::read(&input).map_err(|e| format!("cannot read the file: {e}"))?;
     let decompose_config = config.decompose_config(&bytes);
     let file = parse_stl(&bytes).map_err(|e| format!("not a usable STL file: {e}"))?;
     let mesh = into_solid(file.mesh).map_err(|e| format!("not a solid: {e}"))?;
     let d = decompose(&mesh, &decompose_config, progress).map_err(|e| e.to_string())?;
-    write_result(out, &job.model(), &input, &d, &decompose_config, false)
+    let model = job.model();
+    let built = write_result(&stage, &model, &input, &d, &decompose_config, false)
+        .map_err(|e| format!("cannot write the result: {e}"))?;
+    let slicing = match &config.slicer {
+        None => Slicing::Off,
+        Some(settings) => slice(
+            &built,
+            &model,
+            &d,
+            &mesh,
+            &decompose_config,
+            config,
+            settings,
+        )?,
+    };
+    std::fs::create_dir_all(&out).map_err(|e| format!("cannot write the result: {e}"))?;
+    std::fs::rename(&built, out.join(&model))
         .map_err(|e| format!("cannot write the result: {e}"))?;
     Ok(Done {
         result: PathBuf::new(),
@@ -211,7 +273,81 @@ fn compute(
         overhang_before_mm2: d.source.overhang_best_pose_mm2,
         overhang_after_mm2: d.overhang_mm2,
         seconds: 0.0,
+        slicing,
+        prints: Vec::new(),
     })
+}
+
+/// Slices the result built in `dir` and records how it went in it. A slicer that
+/// fails costs only the G-code: the result keeps its pieces and says why.
+fn slice(
+    dir: &Path,
+    model: &str,
+    d: &crate::decompose::Decomposition,
+    mesh: &crate::mesh::Mesh,
+    decompose_config: &crate::decompose::DecomposeConfig,
+    config: &Config,
+    settings: &super::config::SlicerSettings,
+) -> Result<Slicing, String> {
+    use crate::report::{piece_file, record_slicing, slicing_failed_json, slicing_json};
+    use crate::slicing::{Original, slice_result};
+    let files: Vec<String> = (0..d.pieces.len()).map(|i| piece_file(model, i)).collect();
+    let original = Original {
+        mesh,
+        pose: &decompose_config.objective.pose,
+    };
+    let slicer = settings.slicer(config.search.build_volume_mm);
+    let (slicing, record) = match slice_result(
+        dir,
+        model,
+        &files,
+        Some(original),
+        &slicer,
+        &settings.options(),
+    ) {
+        Ok(sliced) => {
+            let prints = if sliced.plates.is_empty() {
+                sliced.pieces.iter().map(|p| p.file.clone()).collect()
+            } else {
+                sliced.plates.iter().map(|p| p.file.clone()).collect()
+            };
+            let record = slicing_json(&sliced);
+            let saving = sliced.saving();
+            (Slicing::Sliced { prints, saving }, record)
+        }
+        Err(e) => {
+            let reason = e.to_string();
+            (
+                Slicing::Failed(reason.clone()),
+                slicing_failed_json(&reason),
+            )
+        }
+    };
+    record_slicing(dir, record).map_err(|e| format!("cannot write the result: {e}"))?;
+    Ok(slicing)
+}
+
+/// Queues a copy of `file` for the printer in a new folder under `base` (`print/`):
+/// the result keeps its G-code whatever the queue does with its copy.
+fn claim_copy(base: &Path, file: &Path) -> Result<Job, FolderError> {
+    let name = file
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let id = new_id();
+    let dir = base.join(&id);
+    std::fs::create_dir(&dir).map_err(at(&dir))?;
+    // Under a hidden name until complete: recovery takes a folder without a visible
+    // file for an empty one.
+    let partial = dir.join(format!(".{name}.partial"));
+    let copied = std::fs::copy(file, &partial)
+        .and_then(|_| std::fs::rename(&partial, dir.join(&name)))
+        .map_err(at(file));
+    if let Err(e) = copied {
+        let _ = std::fs::remove_dir_all(&dir);
+        return Err(e);
+    }
+    Ok(Job { id, dir, name })
 }
 
 /// Hands the computed result to the outbox and the original to `done/`; returns where

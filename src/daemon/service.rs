@@ -17,7 +17,7 @@ use tracing::{error, info, warn};
 use super::config::Config;
 use super::folders::{FolderError, Folders};
 use super::inbox::{Kind, Settler};
-use super::job::{self, Job, Outcome, Recovered};
+use super::job::{self, Job, Outcome, Recovered, Slicing};
 use super::printq;
 use super::status::{Queued, Status};
 
@@ -147,7 +147,7 @@ async fn serve(config: Config) -> Result<(), DaemonError> {
             Some((job, result)) = done_rx.recv() => {
                 running -= 1;
                 changed = true;
-                report(&status, &job, result);
+                report(&status, &job, result, prints.as_ref());
             }
             _ = sigterm.recv() => break,
             _ = sigint.recv() => break,
@@ -290,10 +290,24 @@ fn spawn_job(
 }
 
 /// Logs a finished job and records it in the status.
-fn report(status: &Mutex<Status>, job: &Job, result: Result<Outcome, String>) {
+fn report(
+    status: &Mutex<Status>,
+    job: &Job,
+    result: Result<Outcome, String>,
+    prints: Option<&mpsc::UnboundedSender<Job>>,
+) {
     let Ok(mut s) = status.lock() else { return };
     match result {
         Ok(Outcome::Done(d)) => {
+            if let Slicing::Failed(reason) = &d.slicing {
+                warn!(job = %job.id, file = %job.name, reason = %reason, "sliced: failed; the pieces are in the result without G-code");
+            }
+            for print in &d.prints {
+                info!(job = %print.id, file = %print.name, "queued for the printer");
+                if let Some(tx) = prints {
+                    let _ = tx.send(print.clone());
+                }
+            }
             info!(
                 job = %job.id,
                 file = %job.name,
@@ -302,6 +316,7 @@ fn report(status: &Mutex<Status>, job: &Job, result: Result<Outcome, String>) {
                 overhang_before_mm2 = %format!("{:.1}", d.overhang_before_mm2),
                 overhang_after_mm2 = %format!("{:.1}", d.overhang_after_mm2),
                 seconds = %format!("{:.1}", d.seconds),
+                sliced = %d.slicing.summary(),
                 result = %d.result.display(),
                 "done"
             );

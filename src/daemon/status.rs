@@ -83,6 +83,14 @@ pub struct Finished {
     pub overhang_after_mm2: f64,
     /// Seconds it took.
     pub seconds: f64,
+    /// `off`, `ok`, or `failed (reason)`.
+    pub sliced: String,
+    /// The support the slicer says the cut saves (% of the original's), when verified.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub support_saving_pct: Option<f64>,
+    /// G-code queued for the printer (`auto_print`).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub queued_for_printer: Vec<String>,
 }
 
 /// A failed input.
@@ -157,6 +165,12 @@ impl Status {
             overhang_before_mm2: done.overhang_before_mm2,
             overhang_after_mm2: done.overhang_after_mm2,
             seconds: done.seconds,
+            sliced: done.slicing.summary(),
+            support_saving_pct: match &done.slicing {
+                super::job::Slicing::Sliced { saving, .. } => saving.map(|s| s.saving_pct),
+                _ => None,
+            },
+            queued_for_printer: done.prints.iter().map(|j| j.name.clone()).collect(),
         });
         self.done.truncate(HISTORY);
         self.totals.done += 1;

@@ -6,6 +6,8 @@ use serde_json::{Value, json};
 
 use super::{assembly_steps, colour_hex, piece_colour, piece_file, piece_picture};
 use crate::decompose::{DecomposeConfig, Decomposition};
+use crate::slicer::GcodeStats;
+use crate::slicing::Sliced;
 
 /// Rounds for the record: enough digits for any use, stable text across runs.
 fn r(x: f64, digits: i32) -> f64 {
@@ -19,7 +21,7 @@ fn vec3(v: glam::DVec3, digits: i32) -> [f64; 3] {
     v.to_array().map(|x| r(x, digits))
 }
 
-/// The whole record. Keys scripts rely on: `source.{file, triangles, volume_mm3,
+/// The whole record. Keys scripts rely on: `source.{file, path, triangles, volume_mm3,
 /// overhang_mm2.{as_given, best_pose}}`, `method`, `seed`, `evaluations`, `wall_s`,
 /// `cuts[].{point, normal}`, `pieces[].{id, file, colour, triangles, volume_mm3,
 /// overhang_mm2, size_mm, up, tilt_deg, rests_on, to_model, mates[].{piece, cut}, label,
@@ -110,6 +112,8 @@ pub fn assembly_json(
     json!({
         "source": {
             "file": source_file.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default(),
+            // Where it was when cut, so `cleave verify` can find it again.
+            "path": std::path::absolute(source_file).map(|p| p.to_string_lossy().into_owned()).ok(),
             "triangles": d.source.triangles,
             "volume_mm3": r(d.source.volume_mm3, 4),
             "overhang_mm2": {
@@ -144,4 +148,93 @@ pub fn assembly_json(
         "feasible": d.feasible,
         "reduction": r(reduction, 6),
     })
+}
+
+/// Filament and time of one slice, as the record gives them.
+fn slice_figures(s: &GcodeStats) -> Value {
+    json!({
+        "filament_mm": r(s.filament_mm, 2),
+        "filament_cm3": r(s.filament_cm3(), 3),
+        "time_s": s.time_s.map(|t| r(t, 0)),
+    })
+}
+
+fn with(mut base: Value, extra: Value) -> Value {
+    if let (Some(b), Value::Object(e)) = (base.as_object_mut(), extra) {
+        b.extend(e);
+    }
+    base
+}
+
+/// The `slicing` section of the record after a successful slicing. Keys: `status`
+/// ("ok"), `slicer`, `profile`, `wall_s`, `pieces[].{piece, gcode, filament_mm,
+/// filament_cm3, time_s, support_cm3}`, `plates[].{plate, gcode, pieces, filament_mm,
+/// filament_cm3, time_s}`, `original.{filament_mm, filament_cm3, time_s, support_cm3}`,
+/// `support.{support_before_cm3, support_as_given_cm3, support_after_cm3, saving_cm3, saving_pct,
+/// filament_before_cm3, filament_after_cm3, time_before_s, time_after_s}`.
+pub fn slicing_json(sliced: &Sliced) -> Value {
+    let pieces: Vec<Value> = sliced
+        .pieces
+        .iter()
+        .enumerate()
+        .map(|(i, p)| {
+            with(
+                json!({"piece": i + 1, "gcode": p.file}),
+                with(
+                    slice_figures(&p.stats),
+                    json!({"support_cm3": p.with_support.as_ref().map(|s| r(s.support_cm3(), 3))}),
+                ),
+            )
+        })
+        .collect();
+    let plates: Vec<Value> = sliced
+        .plates
+        .iter()
+        .enumerate()
+        .map(|(k, p)| {
+            with(
+                json!({
+                    "plate": k + 1,
+                    "gcode": p.file,
+                    "pieces": p.pieces.iter().map(|i| i + 1).collect::<Vec<_>>(),
+                }),
+                slice_figures(&p.stats),
+            )
+        })
+        .collect();
+    let original = sliced.original.as_ref().map(|o| {
+        with(
+            slice_figures(o),
+            json!({"support_cm3": r(o.support_cm3(), 3)}),
+        )
+    });
+    let support = sliced.saving().map(|s| {
+        json!({
+            "support_before_cm3": r(s.support_before_cm3, 3),
+            "support_as_given_cm3": s.support_as_given_cm3.map(|v| r(v, 3)),
+            "support_after_cm3": r(s.support_after_cm3, 3),
+            "saving_cm3": r(s.saving_cm3, 3),
+            "saving_pct": r(s.saving_pct, 2),
+            "filament_before_cm3": r(s.filament_before_cm3, 3),
+            "filament_after_cm3": r(s.filament_after_cm3, 3),
+            "time_before_s": r(s.time_before_s, 0),
+            "time_after_s": r(s.time_after_s, 0),
+        })
+    });
+    json!({
+        "status": "ok",
+        "slicer": sliced.slicer,
+        "profile": sliced.profile.as_ref().map(|p| p.display().to_string()),
+        "wall_s": r(sliced.wall_s, 2),
+        "pieces": pieces,
+        "plates": plates,
+        "original": original,
+        "support": support,
+    })
+}
+
+/// The `slicing` section of the record when slicing failed: `status` ("failed") and
+/// `reason`. The pieces are still there to slice by hand.
+pub fn slicing_failed_json(reason: &str) -> Value {
+    json!({"status": "failed", "reason": reason})
 }

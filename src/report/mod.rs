@@ -11,7 +11,7 @@ mod steps;
 
 use std::path::{Path, PathBuf};
 
-pub use json::assembly_json;
+pub use json::{assembly_json, slicing_failed_json, slicing_json};
 pub use pictures::{
     PICTURE_SIZE, PictureOptions, Pictures, colour_hex, piece_colour, render_pictures,
 };
@@ -152,4 +152,42 @@ fn fill(
     let path = dir.join("assembly.html");
     std::fs::write(&path, assembly_html(&json)).map_err(io(&path))?;
     Ok(())
+}
+
+/// The record of the result in `dir` (its `assembly.json`).
+pub fn read_record(dir: &Path) -> Result<serde_json::Value, ReportError> {
+    let path = dir.join("assembly.json");
+    let text = std::fs::read_to_string(&path).map_err(io(&path))?;
+    serde_json::from_str(&text).map_err(|e| ReportError::Io {
+        path,
+        source: std::io::Error::new(std::io::ErrorKind::InvalidData, e),
+    })
+}
+
+/// Adds (or replaces) the `slicing` section of the result in `dir`, and draws the sheet
+/// again from the new record. Each file is replaced by one rename.
+pub fn record_slicing(dir: &Path, slicing: serde_json::Value) -> Result<(), ReportError> {
+    let mut json = read_record(dir)?;
+    if let Some(o) = json.as_object_mut() {
+        o.insert("slicing".to_owned(), slicing);
+    }
+    let text = serde_json::to_string_pretty(&json).unwrap_or_default() + "\n";
+    replace_file(&dir.join("assembly.json"), text.as_bytes())?;
+    replace_file(&dir.join("assembly.html"), assembly_html(&json).as_bytes())
+}
+
+/// Writes `bytes` under a temporary name beside `path`, then renames it over `path`.
+fn replace_file(path: &Path, bytes: &[u8]) -> Result<(), ReportError> {
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let tmp = path.with_file_name(format!(".{name}.{}-{}", std::process::id(), unique()));
+    let result = std::fs::write(&tmp, bytes)
+        .and_then(|()| std::fs::rename(&tmp, path))
+        .map_err(io(path));
+    if result.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+    }
+    result
 }

@@ -22,6 +22,8 @@ macro_rules! put {
     };
 }
 
+mod slicing;
+
 /// The assembly sheet: a self-contained HTML page rendered only from the assembly.json record.
 pub fn assembly_html(record: &Value) -> String {
     let source = record
@@ -41,6 +43,7 @@ pub fn assembly_html(record: &Value) -> String {
     out.push_str(&pieces_table(record));
     out.push_str(&piece_cards(record));
     out.push_str(&steps(record));
+    out.push_str(&slicing::slicing(record));
     out.push_str(&pareto(record));
     out.push_str(&footer(record));
     out.push_str("</body>\n</html>\n");

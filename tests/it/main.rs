@@ -23,3 +23,5 @@ mod printer;
 mod printer_sim;
 /// The assembly sheet: pictures, steps, engraved numbers, a real browser.
 mod sheet;
+/// Real PrusaSlicer: `cleave verify`, support saved, failing slicers, drop to printer.
+mod slicer;

@@ -1,0 +1,297 @@
+//! `cleave verify`: slice a result's pieces (and plates) into G-code and measure, with
+//! the slicer, the support material the cut saves against the uncut model.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::Context;
+use clap::Args;
+use cleave::daemon::config::{Config, SlicerSettings};
+use cleave::decompose::decompose;
+use cleave::printability::{OverhangOptions, PoseOptions};
+use cleave::report::{
+    read_record, record_slicing, slicing_failed_json, slicing_json, write_result,
+};
+use cleave::slicing::{Original, Sliced, slice_result};
+use glam::DVec3;
+use serde_json::{Value, json};
+
+use super::decompose::model_name;
+use super::{load_solid, print_json, round};
+
+/// Arguments of `cleave verify`.
+#[derive(Args)]
+pub(crate) struct VerifyArgs {
+    /// A result folder written by `cleave decompose`, or an STL file to decompose first
+    /// (into `--out`, with the settings of `--config`'s [search]).
+    #[arg(value_name = "MODEL_OR_OUTPUT_DIR")]
+    path: PathBuf,
+    /// A daemon configuration file: its [slicer] section says how to slice, and for an
+    /// STL its [search] section how to cut.
+    #[arg(long, value_name = "FILE")]
+    config: Option<PathBuf>,
+    /// The slicer program (instead of the configuration's, or `prusa-slicer`).
+    #[arg(long, value_name = "PROGRAM")]
+    slicer: Option<PathBuf>,
+    /// A PrusaSlicer profile (.ini) to slice with.
+    #[arg(long, value_name = "INI")]
+    profile: Option<PathBuf>,
+    /// The uncut model, when the result's record no longer finds it where it was.
+    #[arg(long, value_name = "STL")]
+    original: Option<PathBuf>,
+    /// Folder the result of an STL goes into (`DIR/<model>/`).
+    #[arg(long, value_name = "DIR", default_value = "out")]
+    out: PathBuf,
+    /// Replace an existing result folder (for an STL).
+    #[arg(long)]
+    force: bool,
+    /// Do not arrange the pieces into plates.
+    #[arg(long)]
+    no_plates: bool,
+    /// Print the report as JSON.
+    #[arg(long)]
+    json: bool,
+}
+
+/// A result folder and what verifying it needs.
+struct Target {
+    dir: PathBuf,
+    model: String,
+    pieces: Vec<String>,
+    original: cleave::mesh::Mesh,
+    pose: PoseOptions,
+    build_volume_mm: [f64; 3],
+}
+
+pub(crate) fn run(args: VerifyArgs) -> anyhow::Result<()> {
+    let config = match &args.config {
+        Some(path) => Config::load(path)?,
+        None => Config::default(),
+    };
+    let mut settings = config.slicer.clone().unwrap_or_default();
+    if let Some(program) = &args.slicer {
+        settings.executable = program.clone();
+    }
+    if let Some(profile) = &args.profile {
+        anyhow::ensure!(
+            profile.is_file(),
+            "the profile {} does not exist",
+            profile.display()
+        );
+        settings.profile = Some(profile.clone());
+    }
+    settings.plates &= !args.no_plates;
+    settings.verify = true;
+    let target = if args.path.is_dir() {
+        from_result(&args, &config)?
+    } else {
+        from_model(&args, &config)?
+    };
+    let slicer = settings_slicer(&settings, target.build_volume_mm);
+    let sliced = slice_result(
+        &target.dir,
+        &target.model,
+        &target.pieces,
+        Some(Original {
+            mesh: &target.original,
+            pose: &target.pose,
+        }),
+        &slicer,
+        &settings.options(),
+    );
+    let sliced = match sliced {
+        Ok(s) => s,
+        Err(e) => {
+            // The result stays whole; its record says why it has no G-code.
+            let _ = record_slicing(&target.dir, slicing_failed_json(&e.to_string()));
+            return Err(anyhow::anyhow!("{}: {e}", target.dir.display()));
+        }
+    };
+    record_slicing(&target.dir, slicing_json(&sliced))?;
+    if args.json {
+        print_json(&report_json(&target, &sliced))
+    } else {
+        print_summary(&target, &sliced);
+        Ok(())
+    }
+}
+
+fn settings_slicer(settings: &SlicerSettings, build_volume_mm: [f64; 3]) -> cleave::slicer::Slicer {
+    settings.slicer(build_volume_mm)
+}
+
+/// Decomposes an STL as the daemon would with `config`, and writes its result.
+fn from_model(args: &VerifyArgs, config: &Config) -> anyhow::Result<Target> {
+    let bytes = std::fs::read(&args.path)
+        .with_context(|| format!("cannot read {}", args.path.display()))?;
+    let model = load_solid(&args.path)?;
+    let name = model_name(&args.path);
+    let dc = config.decompose_config(&bytes);
+    let d = decompose(&model.mesh, &dc, &mut |_| {})
+        .with_context(|| args.path.display().to_string())?;
+    let dir = write_result(&args.out, &name, &args.path, &d, &dc, args.force)?;
+    Ok(Target {
+        pieces: (0..d.pieces.len())
+            .map(|i| cleave::report::piece_file(&name, i))
+            .collect(),
+        dir,
+        model: name,
+        original: model.mesh,
+        pose: dc.objective.pose,
+        build_volume_mm: config.search.build_volume_mm,
+    })
+}
+
+/// Reads a result folder's record: its pieces, its settings and where its model was.
+fn from_result(args: &VerifyArgs, config: &Config) -> anyhow::Result<Target> {
+    let dir = args.path.clone();
+    let record = read_record(&dir)
+        .with_context(|| format!("{} is not a cleave result folder", dir.display()))?;
+    let pieces: Vec<String> = record["pieces"]
+        .as_array()
+        .map(|list| {
+            list.iter()
+                .filter_map(|p| p["file"].as_str().map(str::to_owned))
+                .collect()
+        })
+        .unwrap_or_default();
+    anyhow::ensure!(
+        !pieces.is_empty(),
+        "{}: assembly.json lists no pieces",
+        dir.display()
+    );
+    let recorded = record["source"]["path"].as_str().map(PathBuf::from);
+    let original = match (&args.original, &recorded) {
+        (Some(path), _) => path.clone(),
+        (None, Some(path)) if path.is_file() => path.clone(),
+        (None, _) => anyhow::bail!(
+            "cannot find the original model{}; pass it with --original FILE",
+            recorded
+                .map(|p| format!(" at {}", p.display()))
+                .unwrap_or_default()
+        ),
+    };
+    let settings = &record["settings"];
+    let defaults = OverhangOptions::default();
+    let overhang = defaults
+        .with_critical_angle_deg(
+            settings["critical_angle_deg"]
+                .as_f64()
+                .unwrap_or(defaults.critical_angle_deg),
+        )
+        .with_bed_tolerance_mm(
+            settings["bed_tolerance_mm"]
+                .as_f64()
+                .unwrap_or(defaults.bed_tolerance_mm),
+        );
+    let build_volume_mm =
+        vec3(&settings["build_volume_mm"]).unwrap_or(config.search.build_volume_mm);
+    let model = record["source"]["file"]
+        .as_str()
+        .map(|f| model_name(Path::new(f)))
+        .unwrap_or_else(|| model_name(&dir));
+    Ok(Target {
+        original: load_solid(&original)?.mesh,
+        pose: PoseOptions::default()
+            .with_overhang(overhang)
+            .with_build_volume(Some(DVec3::from(build_volume_mm))),
+        dir,
+        model,
+        pieces,
+        build_volume_mm,
+    })
+}
+
+fn vec3(v: &Value) -> Option<[f64; 3]> {
+    let a = v.as_array()?;
+    Some([
+        a.first()?.as_f64()?,
+        a.get(1)?.as_f64()?,
+        a.get(2)?.as_f64()?,
+    ])
+}
+
+/// The report `--json` prints: the saving's figures at the top level, then the files.
+fn report_json(target: &Target, sliced: &Sliced) -> Value {
+    let saving = sliced.saving();
+    let get = |f: fn(&cleave::slicing::SupportSaving) -> f64, digits| {
+        saving.as_ref().map(|s| round(f(s), digits))
+    };
+    json!({
+        "result": target.dir.display().to_string(),
+        "model": target.model,
+        "slicer": sliced.slicer,
+        "support_before_cm3": get(|s| s.support_before_cm3, 3),
+        "support_after_cm3": get(|s| s.support_after_cm3, 3),
+        "support_as_given_cm3": saving.and_then(|s| s.support_as_given_cm3).map(|v| round(v, 3)),
+        "saving_cm3": get(|s| s.saving_cm3, 3),
+        "saving_pct": get(|s| s.saving_pct, 2),
+        "filament_before_cm3": get(|s| s.filament_before_cm3, 3),
+        "filament_after_cm3": get(|s| s.filament_after_cm3, 3),
+        "time_before_s": get(|s| s.time_before_s, 0),
+        "time_after_s": get(|s| s.time_after_s, 0),
+        "pieces": sliced.pieces.iter().map(|p| json!({
+            "gcode": p.file,
+            "filament_cm3": round(p.stats.filament_cm3(), 3),
+            "time_s": p.stats.time_s,
+            "support_cm3": p.with_support.as_ref().map(|s| round(s.support_cm3(), 3)),
+        })).collect::<Vec<_>>(),
+        "plates": sliced.plates.iter().map(|p| json!({
+            "gcode": p.file,
+            "pieces": p.pieces.iter().map(|i| i + 1).collect::<Vec<_>>(),
+            "filament_cm3": round(p.stats.filament_cm3(), 3),
+            "time_s": p.stats.time_s,
+        })).collect::<Vec<_>>(),
+        "wall_s": round(sliced.wall_s, 2),
+    })
+}
+
+fn print_summary(target: &Target, sliced: &Sliced) {
+    println!(
+        "{}: {} piece(s) sliced by {} in {:.1} s → {}",
+        target.model,
+        sliced.pieces.len(),
+        sliced.slicer,
+        sliced.wall_s,
+        target.dir.join(cleave::slicing::GCODE_DIR).display()
+    );
+    if let Some(s) = sliced.saving() {
+        println!(
+            "  support   before {:>8.2} cm³   after {:>8.2} cm³   saved {:.1} %",
+            s.support_before_cm3, s.support_after_cm3, s.saving_pct
+        );
+        if let Some(given) = s.support_as_given_cm3 {
+            println!("            (as given, +Z up: {given:.2} cm³)");
+        }
+        println!(
+            "  filament  before {:>8.2} cm³   after {:>8.2} cm³",
+            s.filament_before_cm3, s.filament_after_cm3
+        );
+        println!(
+            "  time      before {:>12}   after {:>12}",
+            duration(s.time_before_s),
+            duration(s.time_after_s)
+        );
+    }
+    for (k, p) in sliced.plates.iter().enumerate() {
+        let on: Vec<String> = p.pieces.iter().map(|i| (i + 1).to_string()).collect();
+        println!(
+            "  plate {}: pieces {}, {:.1} cm³, {}  ({})",
+            k + 1,
+            on.join(", "),
+            p.stats.filament_cm3(),
+            duration(p.stats.time_s.unwrap_or(0.0)),
+            p.file
+        );
+    }
+}
+
+/// `3h 12m`, `12m 5s`.
+fn duration(seconds: f64) -> String {
+    let s = seconds.round() as u64;
+    let (h, m, sec) = (s / 3600, s / 60 % 60, s % 60);
+    if h > 0 {
+        format!("{h}h {m:02}m")
+    } else {
+        format!("{m}m {sec:02}s")
+    }
+}

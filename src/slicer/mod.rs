@@ -1,0 +1,396 @@
+//! Turning meshes into G-code with an external slicer (PrusaSlicer's command line), and
+//! reading back what the G-code says: filament, support material, print time.
+//!
+//! The slicer is run as a program with an argument list, never through a shell, so a
+//! file name can hold any character. Placeholders stand for whole arguments:
+//!
+//! | placeholder | becomes                                                              |
+//! |-------------|----------------------------------------------------------------------|
+//! | `{input}`   | the STL to slice                                                     |
+//! | `{output}`  | the G-code file to write (a temporary name, renamed once complete)   |
+//! | `{config}`  | the profile (`.ini`), or one cleave writes for the build volume      |
+//! | `{support}` | `--support-material` or `--no-support-material`                      |
+//!
+//! Knows nothing of decompositions: [`crate::slicing`] decides what is sliced.
+
+mod gcode_stats;
+mod plate;
+mod run;
+
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use glam::DVec3;
+
+pub use gcode_stats::{GcodeStats, GcodeStatsError, gcode_stats, gcode_stats_file};
+pub use plate::{Placement, Plate, arrange, plate_mesh};
+
+/// The placeholders an argument may be.
+pub const PLACEHOLDERS: [&str; 4] = ["{input}", "{output}", "{config}", "{support}"];
+
+/// The placeholders every argument list needs: without them cleave cannot say what to
+/// slice, where to, or whether with support.
+pub const REQUIRED_PLACEHOLDERS: [&str; 3] = ["{input}", "{output}", "{support}"];
+
+/// How to run the slicer.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Slicer {
+    /// The program: a path, or a name looked up on `PATH`.
+    pub executable: PathBuf,
+    /// Its arguments, placeholders included (see the module doc).
+    pub arguments: Vec<String>,
+    /// A PrusaSlicer profile; `None` has cleave write one for `build_volume`.
+    pub profile: Option<PathBuf>,
+    /// A slice taking longer is stopped and counts as failed.
+    pub timeout: Duration,
+    /// The printer's build volume (x, y, z in mm): the bed cleave plans plates for.
+    pub build_volume: DVec3,
+}
+
+impl Default for Slicer {
+    fn default() -> Self {
+        Slicer {
+            executable: PathBuf::from("prusa-slicer"),
+            arguments: default_arguments(),
+            profile: None,
+            timeout: Duration::from_secs(300),
+            build_volume: DVec3::new(250.0, 210.0, 210.0),
+        }
+    }
+}
+
+/// PrusaSlicer's arguments for one slice.
+pub fn default_arguments() -> Vec<String> {
+    [
+        "--export-gcode",
+        "--load",
+        "{config}",
+        "{support}",
+        "--loglevel",
+        "1",
+        "--output",
+        "{output}",
+        "{input}",
+    ]
+    .map(String::from)
+    .to_vec()
+}
+
+/// What is wrong with an argument list.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+pub enum ArgumentsError {
+    /// A placeholder inside a longer argument: cleave substitutes whole arguments only.
+    #[error("{argument:?}: a placeholder must be a whole argument")]
+    Embedded {
+        /// The argument.
+        argument: String,
+    },
+    /// Braces that are not a known placeholder.
+    #[error(
+        "{argument:?} is not a placeholder (known: {{input}}, {{output}}, {{config}}, {{support}})"
+    )]
+    Unknown {
+        /// The argument.
+        argument: String,
+    },
+    /// A placeholder the list must have.
+    #[error("the arguments lack {0}")]
+    Missing(&'static str),
+}
+
+/// Checks an argument list: placeholders only as whole arguments, the required ones present.
+pub fn check_arguments(arguments: &[String]) -> Result<(), ArgumentsError> {
+    for a in arguments {
+        if PLACEHOLDERS.contains(&a.as_str()) {
+            continue;
+        }
+        let looks_like = |s: &str| s.starts_with('{') && s.ends_with('}') && !s.contains(' ');
+        if looks_like(a) {
+            return Err(ArgumentsError::Unknown {
+                argument: a.clone(),
+            });
+        }
+        if PLACEHOLDERS.iter().any(|p| a.contains(p)) {
+            return Err(ArgumentsError::Embedded {
+                argument: a.clone(),
+            });
+        }
+    }
+    for p in REQUIRED_PLACEHOLDERS {
+        if !arguments.iter().any(|a| a == p) {
+            return Err(ArgumentsError::Missing(p));
+        }
+    }
+    Ok(())
+}
+
+/// One slice to run.
+#[derive(Clone, Copy, Debug)]
+pub struct SliceJob<'a> {
+    /// The STL.
+    pub input: &'a Path,
+    /// Where the G-code goes; nothing is there unless the slice succeeds.
+    pub output: &'a Path,
+    /// Generate support material.
+    pub support: bool,
+    /// A bed at least this large (x, y, z in mm) for a model that does not fit the
+    /// printer (the uncut original, sliced only to be measured).
+    pub oversize_bed: Option<DVec3>,
+}
+
+/// Why a slice failed.
+#[derive(Debug, thiserror::Error)]
+pub enum SliceError {
+    /// The program is not there.
+    #[error("the slicer {} is not installed (install prusa-slicer, or set [slicer] executable)", .0.display())]
+    Missing(PathBuf),
+    /// The program could not be started.
+    #[error("cannot start the slicer {}: {source}", path.display())]
+    Start {
+        /// The program.
+        path: PathBuf,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// It exited with an error.
+    #[error("the slicer failed with exit code {code}: {reason}")]
+    Failed {
+        /// Its exit code.
+        code: i32,
+        /// What it said last.
+        reason: String,
+    },
+    /// A signal ended it (PrusaSlicer aborts when a part does not fit the bed).
+    #[error("the slicer was killed by signal {signal}: {reason}")]
+    Killed {
+        /// The signal.
+        signal: i32,
+        /// What it said last.
+        reason: String,
+    },
+    /// It ran past the timeout and was stopped.
+    #[error("the slicer took longer than {0} s and was stopped")]
+    TimedOut(f64),
+    /// It said it succeeded but left no G-code.
+    #[error("the slicer exited successfully but wrote no G-code")]
+    NoOutput,
+    /// What it wrote is not G-code cleave can read.
+    #[error("cannot read the slicer's G-code: {0}")]
+    Gcode(#[from] GcodeStatsError),
+    /// A file of cleave's own could not be written.
+    #[error("cannot write {}: {source}", path.display())]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        source: std::io::Error,
+    },
+}
+
+impl Slicer {
+    /// Slices `job.input` into `job.output` and reads the result.
+    ///
+    /// The slicer writes to a temporary name beside `job.output`, which is renamed only
+    /// once the slicer has succeeded and its G-code reads back; on any failure nothing
+    /// is left at either name.
+    pub fn slice(&self, job: &SliceJob<'_>) -> Result<GcodeStats, SliceError> {
+        let partial = temporary_beside(job.output, "partial");
+        let generated = match &self.profile {
+            Some(_) => None,
+            None => {
+                let path = temporary_beside(job.output, "ini");
+                let bed = job
+                    .oversize_bed
+                    .map_or(self.build_volume, |b| b.max(self.build_volume));
+                std::fs::write(&path, generated_profile(bed)).map_err(|source| SliceError::Io {
+                    path: path.clone(),
+                    source,
+                })?;
+                Some(path)
+            }
+        };
+        let config = self
+            .profile
+            .clone()
+            .or_else(|| generated.clone())
+            .unwrap_or_default();
+        let mut support = vec![if job.support {
+            "--support-material".to_owned()
+        } else {
+            "--no-support-material".to_owned()
+        }];
+        if let (Some(bed), Some(_)) = (job.oversize_bed, &self.profile) {
+            // A user's profile has its own bed: widen it on the command line, which
+            // PrusaSlicer lets override what `--load` read.
+            support.extend(bed_arguments(bed.max(self.build_volume)));
+        }
+        let arguments = expand(&self.arguments, job.input, &partial, &config, &support);
+        let outcome = run::run(&self.executable, &arguments, self.timeout).and_then(|()| {
+            if std::fs::metadata(&partial).map_or(true, |m| m.len() == 0) {
+                return Err(SliceError::NoOutput);
+            }
+            let stats = gcode_stats_file(&partial)?;
+            std::fs::rename(&partial, job.output).map_err(|source| SliceError::Io {
+                path: job.output.to_path_buf(),
+                source,
+            })?;
+            Ok(stats)
+        });
+        if outcome.is_err() {
+            let _ = std::fs::remove_file(&partial);
+        }
+        if let Some(path) = generated {
+            let _ = std::fs::remove_file(path);
+        }
+        outcome
+    }
+
+    /// The slicer's name and version, as it reports it (`--help`'s first line), for the record.
+    pub fn version(&self) -> Result<String, SliceError> {
+        let line = run::first_line(&self.executable, &["--help".to_owned()], self.timeout)?;
+        // "PrusaSlicer-2.5.0+UNKNOWN based on Slic3r (with GUI support)"
+        Ok(match line.split_once(" based on ") {
+            Some((name, _)) => name.to_owned(),
+            None => line,
+        })
+    }
+}
+
+/// Substitutes the placeholders; `support` may stand for several arguments.
+fn expand(
+    arguments: &[String],
+    input: &Path,
+    output: &Path,
+    config: &Path,
+    support: &[String],
+) -> Vec<std::ffi::OsString> {
+    let mut out = Vec::with_capacity(arguments.len() + support.len());
+    for a in arguments {
+        match a.as_str() {
+            "{input}" => out.push(input.as_os_str().to_owned()),
+            "{output}" => out.push(output.as_os_str().to_owned()),
+            "{config}" => out.push(config.as_os_str().to_owned()),
+            "{support}" => out.extend(support.iter().map(Into::into)),
+            _ => out.push(a.into()),
+        }
+    }
+    out
+}
+
+/// A hidden name next to `path` that no other slice in this process uses.
+fn temporary_beside(path: &Path, what: &str) -> PathBuf {
+    use std::sync::atomic::{AtomicU64, Ordering};
+    static NEXT: AtomicU64 = AtomicU64::new(0);
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let n = NEXT.fetch_add(1, Ordering::Relaxed);
+    path.with_file_name(format!(".{name}.{}-{n}.{what}", std::process::id()))
+}
+
+/// PrusaSlicer's options for a rectangular bed and a height.
+fn bed_arguments(bed: DVec3) -> [String; 4] {
+    [
+        "--bed-shape".to_owned(),
+        format!("0x0,{x}x0,{x}x{y},0x{y}", x = bed.x, y = bed.y),
+        "--max-print-height".to_owned(),
+        bed.z.to_string(),
+    ]
+}
+
+/// The profile used without one of the user's: PrusaSlicer's defaults, except the bed,
+/// and what a common Marlin printer with a 0.4 mm nozzle and PLA needs.
+fn generated_profile(bed: DVec3) -> String {
+    format!(
+        "# written by cleave for one slice\n\
+         bed_shape = 0x0,{x}x0,{x}x{y},0x{y}\n\
+         max_print_height = {z}\n\
+         gcode_flavor = marlin2\n\
+         nozzle_diameter = 0.4\n\
+         filament_diameter = 1.75\n\
+         layer_height = 0.2\n\
+         first_layer_height = 0.2\n\
+         temperature = 210\n\
+         first_layer_temperature = 215\n\
+         bed_temperature = 60\n\
+         first_layer_bed_temperature = 60\n\
+         start_gcode = G28 ; home all axes\\nG1 Z5 F5000 ; lift nozzle\\n\n\
+         end_gcode = M104 S0 ; hotend off\\nM140 S0 ; bed off\\nG28 X0 ; home X\\nM84 ; motors off\\n\n",
+        x = bed.x,
+        y = bed.y,
+        z = bed.z
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn args(list: &[&str]) -> Vec<String> {
+        list.iter().map(|s| s.to_string()).collect()
+    }
+
+    #[test]
+    fn the_default_arguments_are_valid() {
+        assert_eq!(check_arguments(&default_arguments()), Ok(()));
+    }
+
+    #[test]
+    fn placeholders_must_be_whole_known_and_present() {
+        assert_eq!(
+            check_arguments(&args(&["-o", "out/{output}", "{input}", "{support}"])),
+            Err(ArgumentsError::Embedded {
+                argument: "out/{output}".into()
+            })
+        );
+        assert_eq!(
+            check_arguments(&args(&["{inptu}", "{output}", "{support}"])),
+            Err(ArgumentsError::Unknown {
+                argument: "{inptu}".into()
+            })
+        );
+        assert_eq!(
+            check_arguments(&args(&["{input}", "{output}"])),
+            Err(ArgumentsError::Missing("{support}"))
+        );
+    }
+
+    #[test]
+    fn expansion_keeps_every_path_one_argument() {
+        let input = Path::new("/tmp/a model; rm -rf ~.stl");
+        let out = expand(
+            &default_arguments(),
+            input,
+            Path::new("/o/x y.gcode"),
+            Path::new("/p.ini"),
+            &["--support-material".into(), "--bed-shape".into()],
+        );
+        let out: Vec<String> = out
+            .iter()
+            .map(|s| s.to_string_lossy().into_owned())
+            .collect();
+        assert_eq!(
+            out,
+            args(&[
+                "--export-gcode",
+                "--load",
+                "/p.ini",
+                "--support-material",
+                "--bed-shape",
+                "--loglevel",
+                "1",
+                "--output",
+                "/o/x y.gcode",
+                "/tmp/a model; rm -rf ~.stl",
+            ])
+        );
+    }
+
+    #[test]
+    fn the_generated_profile_describes_the_bed() {
+        let text = generated_profile(DVec3::new(250.0, 210.0, 205.5));
+        assert!(text.contains("bed_shape = 0x0,250x0,250x210,0x210\n"));
+        assert!(text.contains("max_print_height = 205.5\n"));
+    }
+}
