@@ -255,10 +255,17 @@ fn print_summary(target: &Target, sliced: &Sliced) {
         target.dir.join(cleave::slicing::GCODE_DIR).display()
     );
     if let Some(s) = sliced.saving() {
-        println!(
-            "  support   before {:>8.2} cm³   after {:>8.2} cm³   saved {:.1} %",
-            s.support_before_cm3, s.support_after_cm3, s.saving_pct
-        );
+        if s.support_before_cm3 > 0.0 {
+            println!(
+                "  support   before {:>8.2} cm³   after {:>8.2} cm³   saved {:.1} %",
+                s.support_before_cm3, s.support_after_cm3, s.saving_pct
+            );
+        } else {
+            println!(
+                "  support   none needed uncut in its best pose; pieces {:.2} cm³",
+                s.support_after_cm3
+            );
+        }
         if let Some(given) = s.support_as_given_cm3 {
             println!("            (as given, +Z up: {given:.2} cm³)");
         }

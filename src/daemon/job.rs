@@ -522,9 +522,11 @@ mod tests {
     #[test]
     fn recovery_finishes_what_was_computed_and_redoes_the_rest() {
         let (_d, f) = folders();
-        // Computing: the input and a half-built result.
+        // Computing: the input and a half-built result, one built but still slicing.
         let computing = f.work.join("1-1-0");
         std::fs::create_dir_all(computing.join("out/.m.partial-1")).unwrap();
+        std::fs::create_dir_all(computing.join("stage/m/.gcode.partial-1")).unwrap();
+        std::fs::write(computing.join("stage/m/assembly.json"), b"{}").unwrap();
         std::fs::write(computing.join("m.stl"), b"x").unwrap();
         // Computed: a complete result not yet published.
         let computed = f.work.join("1-1-1");

@@ -602,3 +602,126 @@ fn a_print_interrupted_by_a_crash_is_not_sent_again() {
         "waiting for the bed to be cleared"
     );
 }
+
+/// A stand-in slicer that answers `--help` and then dies the way PrusaSlicer does when
+/// a part does not fit the bed.
+fn aborting_slicer(dir: &Path) -> PathBuf {
+    use std::os::unix::fs::PermissionsExt;
+    let path = dir.join("aborting-slicer");
+    std::fs::write(
+        &path,
+        "#!/bin/sh\ncase \"$1\" in --help) echo 'FakeSlicer-1.0'; exit 0;; esac\n\
+         echo '  what():  Objects could not fit on the bed' >&2\nkill -ABRT $$\n",
+    )
+    .unwrap();
+    std::fs::set_permissions(&path, std::fs::Permissions::from_mode(0o755)).unwrap();
+    path
+}
+
+#[test]
+fn a_failing_slicer_keeps_the_result_and_reports_sliced_failed() {
+    let root = tempfile::tempdir().unwrap();
+    let slicer = aborting_slicer(root.path());
+    let d = Daemon::start(
+        root.path(),
+        &format!(
+            "{QUICK}[slicer]\nexecutable = {:?}\n",
+            slicer.display().to_string()
+        ),
+    );
+    std::fs::write(d.dir("inbox").join("cube.stl"), cube_stl(20.0)).unwrap();
+    d.wait_for("the job", Duration::from_secs(60), |d| {
+        d.status()
+            .is_some_and(|s| s["done"].as_array().is_some_and(|a| !a.is_empty()))
+    });
+    let done = &d.status().unwrap()["done"][0];
+    let sliced = done["sliced"].as_str().unwrap();
+    assert!(
+        sliced
+            .starts_with("failed (piece 1 (pieces/cube-01.stl): the slicer was killed by signal 6"),
+        "{done}"
+    );
+    assert!(
+        sliced.contains("Objects could not fit on the bed"),
+        "{sliced}"
+    );
+    assert_eq!(d.names("outbox"), ["cube"]);
+    assert_outbox_whole(&d);
+    let result = d.dir("outbox").join("cube");
+    let record: Value =
+        serde_json::from_str(&std::fs::read_to_string(result.join("assembly.json")).unwrap())
+            .unwrap();
+    assert_eq!(record["slicing"]["status"], "failed");
+    assert!(!result.join("gcode").exists());
+    assert_eq!(d.names("done"), ["cube.stl"]);
+    assert!(d.names("failed").is_empty());
+    assert!(d.log().contains("sliced: failed"), "{}", d.log());
+}
+
+#[test]
+fn a_dropped_model_is_cut_sliced_and_printed_without_anyone_in_between() {
+    use crate::printer_sim::{Flavor, Sim, SimConfig, is_housekeeping};
+    let Some(_) = crate::slicer::prusa_slicer() else {
+        return;
+    };
+    let Some(meshes) = shared_meshes() else {
+        return;
+    };
+    let sim = Sim::start(SimConfig::new(Flavor::Marlin));
+    let root = tempfile::tempdir().unwrap();
+    let d = Daemon::start(
+        root.path(),
+        &format!(
+            "{QUICK}[slicer]\n[printer]\nport = {:?}\nok_timeout_seconds = 2.0\n\
+             confirm_bed_clear = false\nauto_print = true\n",
+            sim.path().display().to_string()
+        ),
+    );
+    drop_file(&d, &meshes.join("synthetic/mushroom.stl"), "mushroom.stl");
+    d.wait_for("the plate to be printed", Duration::from_secs(240), |d| {
+        d.status().is_some_and(|s| {
+            s["printer"]["done"]
+                .as_array()
+                .is_some_and(|a| !a.is_empty())
+        })
+    });
+    let status = d.status().unwrap();
+    let done = &status["done"][0];
+    assert_eq!(done["sliced"], "ok", "{done}");
+    assert!(done["pieces"].as_u64().unwrap() >= 2, "{done}");
+    assert_eq!(
+        done["queued_for_printer"],
+        serde_json::json!(["mushroom-plate-1.gcode"])
+    );
+    assert!(
+        done["support_saving_pct"].as_f64().unwrap() >= 90.0,
+        "{done}"
+    );
+    // The printer ran the plate's G-code as sliced: every command once, in order.
+    let plate = d
+        .dir("outbox")
+        .join("mushroom/gcode/mushroom-plate-1.gcode");
+    let text = std::fs::read_to_string(&plate).unwrap();
+    let mut expected: Vec<String> = text
+        .lines()
+        .filter_map(cleave::printer::gcode::clean)
+        .map(str::to_owned)
+        .collect();
+    expected.push("M400".to_owned());
+    let ran: Vec<String> = sim
+        .executed()
+        .into_iter()
+        .filter(|c| !is_housekeeping(c))
+        .collect();
+    assert_eq!(ran.len(), expected.len());
+    assert!(
+        ran == expected,
+        "the printer ran something else than the plate"
+    );
+    assert_eq!(
+        status["printer"]["done"][0]["file"],
+        "mushroom-plate-1.gcode"
+    );
+    assert_eq!(d.names("done"), ["mushroom-plate-1.gcode", "mushroom.stl"]);
+    assert!(d.names("print").is_empty() && d.names("failed").is_empty());
+}
