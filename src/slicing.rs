@@ -203,6 +203,8 @@ fn io(path: &Path) -> impl FnOnce(std::io::Error) -> SlicingError + '_ {
 
 /// Slices the pieces of the result in `dir` (`pieces`: their STL files relative to it,
 /// in order) into `dir/gcode/`, with plates and the original as `options` ask.
+///
+/// The slices run side by side, one per core: PrusaSlicer keeps about one core busy.
 pub fn slice_result(
     dir: &Path,
     model: &str,
@@ -217,56 +219,10 @@ pub fn slice_result(
     let tmp = dir.join(format!(".{GCODE_DIR}.partial-{stamp}"));
     let scratch = tmp.join(".scratch");
     std::fs::create_dir_all(&scratch).map_err(io(&scratch))?;
-    let outcome = (|| {
-        let mut sliced = Sliced {
-            slicer: version,
-            profile: slicer.profile.clone(),
-            pieces: Vec::with_capacity(pieces.len()),
-            plates: Vec::new(),
-            original: None,
-            original_as_given: None,
-            wall_s: 0.0,
-        };
-        for (i, file) in pieces.iter().enumerate() {
-            let input = dir.join(file);
-            let name = gcode_name(file);
-            let piece_error = |source| SlicingError::Piece {
-                piece: i + 1,
-                file: file.clone(),
-                source,
-            };
-            let stats = slicer
-                .slice(&job(&input, &tmp.join(&name), false))
-                .map_err(piece_error)?;
-            let with_support = if options.verify {
-                let out = scratch.join(format!("support-{name}"));
-                let with = slicer
-                    .slice(&job(&input, &out, true))
-                    .map_err(piece_error)?;
-                let _ = std::fs::remove_file(&out);
-                Some(with)
-            } else {
-                None
-            };
-            sliced.pieces.push(PieceGcode {
-                file: format!("{GCODE_DIR}/{name}"),
-                stats,
-                with_support,
-            });
-        }
-        if options.plates && !pieces.is_empty() {
-            sliced.plates =
-                slice_plates(dir, &tmp, model, pieces, &sliced.pieces, slicer, options)?;
-        }
-        if let (true, Some(original)) = (options.verify, original) {
-            let pose = best_pose(original.mesh, original.pose)?;
-            let posed = slice_original(&scratch, model, original.mesh, pose.rotation, slicer)?;
-            let given = slice_original(&scratch, model, original.mesh, DMat3::IDENTITY, slicer)?;
-            sliced.original = Some(posed);
-            sliced.original_as_given = Some(given);
-        }
-        Ok(sliced)
-    })();
+    let outcome = plan(dir, &tmp, model, pieces, original, slicer, options).and_then(|plan| {
+        let stats = run_tasks(&plan.tasks, slicer)?;
+        assemble(plan, stats, version, slicer, &tmp)
+    });
     let _ = std::fs::remove_dir_all(&scratch);
     let outcome = outcome.and_then(|mut sliced| {
         replace_dir(&tmp, &dir.join(GCODE_DIR))?;
@@ -279,13 +235,217 @@ pub fn slice_result(
     outcome
 }
 
-fn job<'a>(input: &'a Path, output: &'a Path, support: bool) -> SliceJob<'a> {
-    SliceJob {
-        input,
-        output,
-        support,
-        oversize_bed: None,
+/// What one slice is for.
+#[derive(Clone, Debug, PartialEq)]
+enum What {
+    /// Piece `i` (from 0), with or without support.
+    Piece(usize, bool),
+    /// Plate `k` (from 0) with these pieces.
+    Plate(usize, Vec<usize>),
+    /// The uncut model in its best pose, or as given.
+    Original { as_given: bool },
+}
+
+/// One slice to run.
+struct Task {
+    what: What,
+    input: PathBuf,
+    output: PathBuf,
+    support: bool,
+    oversize_bed: Option<DVec3>,
+    /// Its own error's subject, for the message.
+    file: String,
+}
+
+/// Every slice a result needs, and what to make of them.
+struct Plan {
+    pieces: Vec<String>,
+    tasks: Vec<Task>,
+    /// Plates of one piece: the piece's own G-code is copied (plate, piece).
+    single_plates: Vec<(usize, usize)>,
+    plate_count: usize,
+    model: String,
+}
+
+/// Writes the STLs the slices need (plates, the posed original) and lists the slices.
+fn plan(
+    dir: &Path,
+    tmp: &Path,
+    model: &str,
+    pieces: &[String],
+    original: Option<Original<'_>>,
+    slicer: &Slicer,
+    options: &SlicingOptions,
+) -> Result<Plan, SlicingError> {
+    let scratch = tmp.join(".scratch");
+    let mut tasks = Vec::new();
+    for (i, file) in pieces.iter().enumerate() {
+        let name = gcode_name(file);
+        for support in [false, true] {
+            if support && !options.verify {
+                continue;
+            }
+            tasks.push(Task {
+                what: What::Piece(i, support),
+                input: dir.join(file),
+                output: if support {
+                    scratch.join(format!("support-{name}"))
+                } else {
+                    tmp.join(&name)
+                },
+                support,
+                oversize_bed: None,
+                file: file.clone(),
+            });
+        }
     }
+    let mut single_plates = Vec::new();
+    let mut plate_count = 0;
+    if options.plates && !pieces.is_empty() {
+        let meshes = pieces
+            .iter()
+            .map(|f| read_stl(&dir.join(f)).map(|s| s.mesh))
+            .collect::<Result<Vec<Mesh>, _>>()?;
+        let refs: Vec<&Mesh> = meshes.iter().collect();
+        let plates = arrange(&refs, slicer.bed(), options.plate_gap_mm);
+        plate_count = plates.len();
+        for (k, plate) in plates.iter().enumerate() {
+            let on: Vec<usize> = plate.placements.iter().map(|p| p.piece).collect();
+            if let [only] = on[..] {
+                single_plates.push((k, only));
+                continue;
+            }
+            let stl = scratch.join(format!("{model}-plate-{}.stl", k + 1));
+            write_stl(&stl, &plate_mesh(&refs, plate)).map_err(io(&stl))?;
+            tasks.push(Task {
+                what: What::Plate(k, on),
+                input: stl,
+                output: tmp.join(plate_name(model, k)),
+                support: false,
+                oversize_bed: None,
+                file: String::new(),
+            });
+        }
+    }
+    if let (true, Some(original)) = (options.verify, original) {
+        let pose = best_pose(original.mesh, original.pose)?;
+        for (as_given, rotation) in [(false, pose.rotation), (true, DMat3::IDENTITY)] {
+            let tag = if as_given { "as-given" } else { "posed" };
+            let stl = scratch.join(format!("{model}-original-{tag}.stl"));
+            let oversize_bed = write_original(&stl, original.mesh, rotation, slicer)?;
+            tasks.push(Task {
+                what: What::Original { as_given },
+                output: stl.with_extension("gcode"),
+                input: stl,
+                support: true,
+                oversize_bed,
+                file: String::new(),
+            });
+        }
+    }
+    Ok(Plan {
+        pieces: pieces.to_vec(),
+        tasks,
+        single_plates,
+        plate_count,
+        model: model.to_owned(),
+    })
+}
+
+/// Runs the slices on the rayon pool; the first failure in the plan's order wins, so
+/// the message does not depend on which slice happened to finish first.
+fn run_tasks(tasks: &[Task], slicer: &Slicer) -> Result<Vec<GcodeStats>, SlicingError> {
+    use rayon::prelude::*;
+    let results: Vec<Result<GcodeStats, SliceError>> = tasks
+        .par_iter()
+        .map(|t| {
+            slicer.slice(&SliceJob {
+                input: &t.input,
+                output: &t.output,
+                support: t.support,
+                oversize_bed: t.oversize_bed,
+            })
+        })
+        .collect();
+    tasks
+        .iter()
+        .zip(results)
+        .map(|(task, result)| {
+            result.map_err(|source| match &task.what {
+                What::Piece(i, _) => SlicingError::Piece {
+                    piece: i + 1,
+                    file: task.file.clone(),
+                    source,
+                },
+                What::Plate(k, on) => SlicingError::Plate {
+                    plate: k + 1,
+                    pieces: on
+                        .iter()
+                        .map(|i| (i + 1).to_string())
+                        .collect::<Vec<_>>()
+                        .join(", "),
+                    source,
+                },
+                What::Original { .. } => SlicingError::Original(source),
+            })
+        })
+        .collect()
+}
+
+/// Puts the slices' figures where they belong, and copies each one-piece plate.
+fn assemble(
+    plan: Plan,
+    stats: Vec<GcodeStats>,
+    version: String,
+    slicer: &Slicer,
+    tmp: &Path,
+) -> Result<Sliced, SlicingError> {
+    let mut without: Vec<Option<GcodeStats>> = vec![None; plan.pieces.len()];
+    let mut with: Vec<Option<GcodeStats>> = vec![None; plan.pieces.len()];
+    let mut plates: Vec<Option<PlateGcode>> = vec![None; plan.plate_count];
+    let mut sliced = Sliced {
+        slicer: version,
+        profile: slicer.profile.clone(),
+        pieces: Vec::with_capacity(plan.pieces.len()),
+        plates: Vec::new(),
+        original: None,
+        original_as_given: None,
+        wall_s: 0.0,
+    };
+    for (task, s) in plan.tasks.into_iter().zip(stats) {
+        match task.what {
+            What::Piece(i, false) => without[i] = Some(s),
+            What::Piece(i, true) => with[i] = Some(s),
+            What::Plate(k, on) => {
+                plates[k] = Some(PlateGcode {
+                    file: format!("{GCODE_DIR}/{}", plate_name(&plan.model, k)),
+                    pieces: on,
+                    stats: s,
+                })
+            }
+            What::Original { as_given: false } => sliced.original = Some(s),
+            What::Original { as_given: true } => sliced.original_as_given = Some(s),
+        }
+    }
+    for &(k, only) in &plan.single_plates {
+        let from = tmp.join(gcode_name(&plan.pieces[only]));
+        let to = tmp.join(plate_name(&plan.model, k));
+        std::fs::copy(&from, &to).map_err(io(&to))?;
+        plates[k] = Some(PlateGcode {
+            file: format!("{GCODE_DIR}/{}", plate_name(&plan.model, k)),
+            pieces: vec![only],
+            stats: without[only].clone().unwrap_or_default(),
+        });
+    }
+    sliced.plates = plates.into_iter().flatten().collect();
+    for (i, file) in plan.pieces.iter().enumerate() {
+        sliced.pieces.push(PieceGcode {
+            file: format!("{GCODE_DIR}/{}", gcode_name(file)),
+            stats: without[i].take().unwrap_or_default(),
+            with_support: with[i].take(),
+        });
+    }
+    Ok(sliced)
 }
 
 /// `pieces/bunny-01.stl` → `bunny-01.gcode`.
@@ -297,70 +457,19 @@ fn gcode_name(piece_file: &str) -> String {
     format!("{stem}.gcode")
 }
 
-/// Arranges the pieces on beds and slices each bed; a bed with one piece reuses that
-/// piece's G-code.
-fn slice_plates(
-    dir: &Path,
-    tmp: &Path,
-    model: &str,
-    files: &[String],
-    pieces: &[PieceGcode],
-    slicer: &Slicer,
-    options: &SlicingOptions,
-) -> Result<Vec<PlateGcode>, SlicingError> {
-    let meshes = files
-        .iter()
-        .map(|f| read_stl(&dir.join(f)).map(|s| s.mesh))
-        .collect::<Result<Vec<Mesh>, _>>()?;
-    let refs: Vec<&Mesh> = meshes.iter().collect();
-    let bed = [slicer.build_volume.x, slicer.build_volume.y];
-    let mut out = Vec::new();
-    for (k, plate) in arrange(&refs, bed, options.plate_gap_mm).iter().enumerate() {
-        let name = format!("{model}-plate-{}.gcode", k + 1);
-        let target = tmp.join(&name);
-        let on_it: Vec<usize> = plate.placements.iter().map(|p| p.piece).collect();
-        let stats = if let [only] = on_it[..] {
-            let from = tmp.join(gcode_name(&files[only]));
-            std::fs::copy(&from, &target).map_err(io(&target))?;
-            pieces[only].stats.clone()
-        } else {
-            let stl = tmp
-                .join(".scratch")
-                .join(format!("{model}-plate-{}.stl", k + 1));
-            write_stl(&stl, &plate_mesh(&refs, plate)).map_err(io(&stl))?;
-            let stats =
-                slicer
-                    .slice(&job(&stl, &target, false))
-                    .map_err(|source| SlicingError::Plate {
-                        plate: k + 1,
-                        pieces: on_it
-                            .iter()
-                            .map(|i| (i + 1).to_string())
-                            .collect::<Vec<_>>()
-                            .join(", "),
-                        source,
-                    })?;
-            let _ = std::fs::remove_file(&stl);
-            stats
-        };
-        out.push(PlateGcode {
-            file: format!("{GCODE_DIR}/{name}"),
-            pieces: on_it,
-            stats,
-        });
-    }
-    Ok(out)
+/// Plate `k` (from 0) → `bunny-plate-1.gcode`.
+fn plate_name(model: &str, k: usize) -> String {
+    format!("{model}-plate-{}.gcode", k + 1)
 }
 
-/// Slices the uncut model turned by `rotation` with support: what printing it without
-/// cleave would take.
-fn slice_original(
-    scratch: &Path,
-    model: &str,
+/// Writes the uncut model turned by `rotation`, resting on the bed, and returns the
+/// larger bed it needs when it does not fit the printer.
+fn write_original(
+    stl: &Path,
     mesh: &Mesh,
     rotation: DMat3,
     slicer: &Slicer,
-) -> Result<GcodeStats, SlicingError> {
+) -> Result<Option<DVec3>, SlicingError> {
     let mut posed = mesh.clone();
     posed.transform(rotation, DVec3::ZERO);
     let Some(bounds) = posed.aabb() else {
@@ -371,26 +480,13 @@ fn slice_original(
         -bounds.center().y,
         -bounds.min.z,
     ));
-    let stl = scratch.join(format!("{model}-original.stl"));
-    write_stl(&stl, &posed).map_err(io(&stl))?;
+    write_stl(stl, &posed).map_err(io(stl))?;
     // Too big for the printer (often why it is being cut): measure it on a bed that
     // holds it, since only its support is wanted. Turned to fit, it may fit
     // diagonally, but a bed that holds it square is simpler and changes no support.
     let size = bounds.size();
     let fits = size.cmple(slicer.build_volume).all();
-    let oversize_bed = (!fits).then(|| size + DVec3::splat(20.0));
-    let out = scratch.join(format!("{model}-original.gcode"));
-    let stats = slicer
-        .slice(&SliceJob {
-            input: &stl,
-            output: &out,
-            support: true,
-            oversize_bed,
-        })
-        .map_err(SlicingError::Original)?;
-    let _ = std::fs::remove_file(&out);
-    let _ = std::fs::remove_file(&stl);
-    Ok(stats)
+    Ok((!fits).then(|| size + DVec3::splat(20.0)))
 }
 
 /// Puts the complete folder `from` at `to`, replacing what was there only once `from`

@@ -20,12 +20,28 @@ pub(crate) fn run(args: CheckConfigArgs) -> anyhow::Result<()> {
         Method::Moga => "moga",
         Method::Cmaes => "cmaes",
     };
+    let slicer = match &config.slicer {
+        Some(s) => format!(", slicer {}", s.executable.display()),
+        None => String::new(),
+    };
+    let printer = match &config.printer {
+        Some(p) if p.auto_print => format!(", printer {} (auto print)", p.port.display()),
+        Some(p) => format!(", printer {}", p.port.display()),
+        None => String::new(),
+    };
     println!(
-        "{}: OK (root {}, {} worker{}, method {method})",
+        "{}: OK (root {}, {} worker{}, method {method}{slicer}{printer})",
         args.file.display(),
         config.root.display(),
         config.workers,
         if config.workers == 1 { "" } else { "s" },
     );
+    if let Some(s) = &config.slicer {
+        // A daemon whose slicer is missing still cuts, but every job reports
+        // "sliced: failed": say so now rather than at the first job.
+        if let Err(e) = s.slicer(config.search.build_volume_mm).version() {
+            println!("warning: {e}");
+        }
+    }
     Ok(())
 }

@@ -245,6 +245,23 @@ impl Slicer {
         outcome
     }
 
+    /// The bed plates are laid out on (x, y in mm): the build volume, or the smaller
+    /// rectangle a profile's `bed_shape` holds, since the profile is what slices.
+    pub fn bed(&self) -> [f64; 2] {
+        let build = [self.build_volume.x, self.build_volume.y];
+        let Some(text) = self
+            .profile
+            .as_ref()
+            .and_then(|p| std::fs::read_to_string(p).ok())
+        else {
+            return build;
+        };
+        match profile_bed(&text) {
+            Some([x, y]) => [x.min(build[0]), y.min(build[1])],
+            None => build,
+        }
+    }
+
     /// The slicer's name and version, as it reports it (`--help`'s first line), for the record.
     pub fn version(&self) -> Result<String, SliceError> {
         let line = run::first_line(&self.executable, &["--help".to_owned()], self.timeout)?;
@@ -287,6 +304,28 @@ fn temporary_beside(path: &Path, what: &str) -> PathBuf {
         .unwrap_or_default();
     let n = NEXT.fetch_add(1, Ordering::Relaxed);
     path.with_file_name(format!(".{name}.{}-{n}.{what}", std::process::id()))
+}
+
+/// The size of the rectangle a profile's `bed_shape = 0x0,250x0,250x210,0x210` spans.
+fn profile_bed(ini: &str) -> Option<[f64; 2]> {
+    let value = ini.lines().find_map(|l| {
+        let (key, value) = l.split_once('=')?;
+        (key.trim() == "bed_shape").then(|| value.trim())
+    })?;
+    let mut lo = [f64::INFINITY; 2];
+    let mut hi = [f64::NEG_INFINITY; 2];
+    for corner in value.split(',') {
+        let (x, y) = corner.split_once('x')?;
+        let p = [x.trim().parse::<f64>().ok()?, y.trim().parse::<f64>().ok()?];
+        for k in 0..2 {
+            lo[k] = lo[k].min(p[k]);
+            hi[k] = hi[k].max(p[k]);
+        }
+    }
+    let size = [hi[0] - lo[0], hi[1] - lo[1]];
+    size.iter()
+        .all(|s| s.is_finite() && *s > 0.0)
+        .then_some(size)
 }
 
 /// PrusaSlicer's options for a rectangular bed and a height.
@@ -385,6 +424,20 @@ mod tests {
                 "/tmp/a model; rm -rf ~.stl",
             ])
         );
+    }
+
+    #[test]
+    fn a_profiles_bed_is_read_back() {
+        assert_eq!(
+            profile_bed("layer_height = 0.2\nbed_shape = 0x0,250x0,250x210,0x210\n"),
+            Some([250.0, 210.0])
+        );
+        assert_eq!(
+            profile_bed("bed_shape = -5x-5,180x-5,180x180,-5x180"),
+            Some([185.0, 185.0])
+        );
+        assert_eq!(profile_bed("bed_shape = nonsense"), None);
+        assert_eq!(profile_bed("layer_height = 0.2"), None);
     }
 
     #[test]
