@@ -10,6 +10,7 @@
 //!
 //! [`mesh`] owns geometry and topology; [`printability`] owns overhang and print poses.
 
+pub mod atomic;
 pub mod daemon;
 pub mod decompose;
 pub mod glyph;

@@ -215,8 +215,8 @@ pub fn slice_result(
 ) -> Result<Sliced, SlicingError> {
     let start = Instant::now();
     let version = slicer.version().map_err(SlicingError::Slicer)?;
-    let stamp = format!("{}-{}", std::process::id(), unique());
-    let tmp = dir.join(format!(".{GCODE_DIR}.partial-{stamp}"));
+    let target = dir.join(GCODE_DIR);
+    let tmp = crate::atomic::temporary_beside(&target, "partial");
     let scratch = tmp.join(".scratch");
     std::fs::create_dir_all(&scratch).map_err(io(&scratch))?;
     let outcome = plan(dir, &tmp, model, pieces, original, slicer, options).and_then(|plan| {
@@ -225,7 +225,7 @@ pub fn slice_result(
     });
     let _ = std::fs::remove_dir_all(&scratch);
     let outcome = outcome.and_then(|mut sliced| {
-        replace_dir(&tmp, &dir.join(GCODE_DIR))?;
+        crate::atomic::replace_dir(&tmp, &target).map_err(io(&target))?;
         sliced.wall_s = start.elapsed().as_secs_f64();
         Ok(sliced)
     });
@@ -352,44 +352,75 @@ fn plan(
     })
 }
 
-/// Runs the slices on the rayon pool; the first failure in the plan's order wins, so
-/// the message does not depend on which slice happened to finish first.
+/// Runs the slices, one per core (each slicer keeps about one busy), on threads of
+/// their own: a slice mostly waits, and must not hold up the rayon pool a search in
+/// another job is using. After a failure no new slice starts. The first failure in
+/// the plan's order is reported, so the message does not depend on timing.
 fn run_tasks(tasks: &[Task], slicer: &Slicer) -> Result<Vec<GcodeStats>, SlicingError> {
-    use rayon::prelude::*;
-    let results: Vec<Result<GcodeStats, SliceError>> = tasks
-        .par_iter()
-        .map(|t| {
-            slicer.slice(&SliceJob {
-                input: &t.input,
-                output: &t.output,
-                support: t.support,
-                oversize_bed: t.oversize_bed,
-            })
-        })
-        .collect();
-    tasks
-        .iter()
-        .zip(results)
-        .map(|(task, result)| {
-            result.map_err(|source| match &task.what {
-                What::Piece(i, _) => SlicingError::Piece {
-                    piece: i + 1,
-                    file: task.file.clone(),
-                    source,
-                },
-                What::Plate(k, on) => SlicingError::Plate {
-                    plate: k + 1,
-                    pieces: on
-                        .iter()
-                        .map(|i| (i + 1).to_string())
-                        .collect::<Vec<_>>()
-                        .join(", "),
-                    source,
-                },
-                What::Original { .. } => SlicingError::Original(source),
-            })
-        })
-        .collect()
+    use std::sync::Mutex;
+    use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+    let next = AtomicUsize::new(0);
+    let failed = AtomicBool::new(false);
+    let results: Mutex<Vec<Option<Result<GcodeStats, SliceError>>>> =
+        Mutex::new((0..tasks.len()).map(|_| None).collect());
+    let workers = std::thread::available_parallelism()
+        .map_or(1, |n| n.get())
+        .min(tasks.len());
+    std::thread::scope(|scope| {
+        for _ in 0..workers {
+            scope.spawn(|| {
+                while !failed.load(Ordering::Relaxed) {
+                    let i = next.fetch_add(1, Ordering::Relaxed);
+                    let Some(t) = tasks.get(i) else { break };
+                    let result = slicer.slice(&SliceJob {
+                        input: &t.input,
+                        output: &t.output,
+                        support: t.support,
+                        oversize_bed: t.oversize_bed,
+                    });
+                    if result.is_err() {
+                        failed.store(true, Ordering::Relaxed);
+                    }
+                    if let Ok(mut r) = results.lock() {
+                        r[i] = Some(result);
+                    }
+                }
+            });
+        }
+    });
+    let results = results.into_inner().unwrap_or_default();
+    let mut stats = Vec::with_capacity(tasks.len());
+    for (task, result) in tasks.iter().zip(results) {
+        match result {
+            Some(Ok(s)) => stats.push(s),
+            Some(Err(source)) => return Err(failure(task, source)),
+            // Never started: slices are taken in order, so a failure came before it
+            // and is the one reported.
+            None => {}
+        }
+    }
+    Ok(stats)
+}
+
+/// A slice's failure, naming what was being sliced.
+fn failure(task: &Task, source: SliceError) -> SlicingError {
+    match &task.what {
+        What::Piece(i, _) => SlicingError::Piece {
+            piece: i + 1,
+            file: task.file.clone(),
+            source,
+        },
+        What::Plate(k, on) => SlicingError::Plate {
+            plate: k + 1,
+            pieces: on
+                .iter()
+                .map(|i| (i + 1).to_string())
+                .collect::<Vec<_>>()
+                .join(", "),
+            source,
+        },
+        What::Original { .. } => SlicingError::Original(source),
+    }
 }
 
 /// Puts the slices' figures where they belong, and copies each one-piece plate.
@@ -430,7 +461,10 @@ fn assemble(
     for &(k, only) in &plan.single_plates {
         let from = tmp.join(gcode_name(&plan.pieces[only]));
         let to = tmp.join(plate_name(&plan.model, k));
-        std::fs::copy(&from, &to).map_err(io(&to))?;
+        // The same bytes: a link costs no space where the filesystem has links.
+        std::fs::hard_link(&from, &to)
+            .or_else(|_| std::fs::copy(&from, &to).map(|_| ()))
+            .map_err(io(&to))?;
         plates[k] = Some(PlateGcode {
             file: format!("{GCODE_DIR}/{}", plate_name(&plan.model, k)),
             pieces: vec![only],
@@ -487,29 +521,4 @@ fn write_original(
     let size = bounds.size();
     let fits = size.cmple(slicer.build_volume).all();
     Ok((!fits).then(|| size + DVec3::splat(20.0)))
-}
-
-/// Puts the complete folder `from` at `to`, replacing what was there only once `from`
-/// is complete.
-fn replace_dir(from: &Path, to: &Path) -> Result<(), SlicingError> {
-    if to.exists() {
-        let old = to.with_file_name(format!(
-            ".{GCODE_DIR}.old-{}-{}",
-            std::process::id(),
-            unique()
-        ));
-        std::fs::rename(to, &old).map_err(io(to))?;
-        std::fs::rename(from, to).map_err(io(to))?;
-        let _ = std::fs::remove_dir_all(&old);
-    } else {
-        std::fs::rename(from, to).map_err(io(to))?;
-    }
-    Ok(())
-}
-
-/// A number no other call in this process has used (for temporary names).
-fn unique() -> u64 {
-    use std::sync::atomic::{AtomicU64, Ordering};
-    static NEXT: AtomicU64 = AtomicU64::new(0);
-    NEXT.fetch_add(1, Ordering::Relaxed)
 }

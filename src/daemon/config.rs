@@ -446,11 +446,11 @@ impl Config {
                 "a program",
                 "\"\"",
             )?;
-            if let Err(e) = crate::slicer::check_arguments(&sl.arguments) {
+            if let Err(e) = crate::slicer::check_arguments(&sl.arguments, sl.profile.is_some()) {
                 return Err(ConfigError::OutOfRange {
                     at: None,
                     key: "slicer.arguments",
-                    expected: "whole arguments, with {input}, {output} and {support}",
+                    expected: "whole arguments, with {input} and {output} (and {config} with a profile)",
                     found: e.to_string(),
                 });
             }
@@ -1002,9 +1002,10 @@ mod tests {
         let c = parse(&section).unwrap_or_else(|e| panic!("{e}\n{section}"));
         assert_eq!(c.slicer, Some(SlicerSettings::default()));
         for (text, needle) in [
+            ("arguments = [\"-o\", \"{output}\"]", "lack {input}"),
             (
-                "arguments = [\"{input}\", \"-o\", \"{output}\"]",
-                "lack {support}",
+                "arguments = [\"{input}\", \"-o\", \"{output}\"]\nprofile = \"Cargo.toml\"",
+                "lack {config}",
             ),
             (
                 "arguments = [\"{input}\", \"--output={output}\", \"{support}\"]",

@@ -1,7 +1,6 @@
 //! The daemon's folders and the two file operations everything else is built from:
 //! a rename that never overwrites, and a write that is never seen half done.
 
-use std::io::Write;
 use std::path::{Path, PathBuf};
 
 /// Why a daemon folder could not be used.
@@ -119,22 +118,7 @@ pub fn move_into(from: &Path, dir: &Path, name: &str) -> Result<PathBuf, FolderE
 /// Writes `bytes` to `path` through a hidden temporary file and a rename, so readers
 /// see the old content or the new, never a part.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), FolderError> {
-    let dir = path.parent().unwrap_or(Path::new("."));
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    let tmp = dir.join(format!(".{name}.tmp-{}", std::process::id()));
-    let result = (|| {
-        let mut f = std::fs::File::create(&tmp)?;
-        f.write_all(bytes)?;
-        f.sync_all()?;
-        std::fs::rename(&tmp, path)
-    })();
-    if result.is_err() {
-        let _ = std::fs::remove_file(&tmp);
-    }
-    result.map_err(at(path))
+    crate::atomic::write_file(path, bytes).map_err(at(path))
 }
 
 #[cfg(test)]

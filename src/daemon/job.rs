@@ -33,6 +33,8 @@ const PUBLISHED: &str = ".published";
 const OUT: &str = "out";
 /// The folder a result is sliced in before it moves to [`OUT`].
 const STAGE: &str = "stage";
+/// The marker left once the result's prints are queued for the printer.
+const QUEUED: &str = ".queued";
 
 /// A claimed job.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -205,19 +207,16 @@ pub fn run(
             std::fs::remove_dir_all(&leftover).map_err(at(&leftover))?;
         }
     }
+    if job.dir.join(QUEUED).exists() {
+        std::fs::remove_file(job.dir.join(QUEUED)).map_err(at(&job.dir))?;
+    }
     match compute(job, config, progress) {
         Ok(mut done) => {
+            if auto_print(config) {
+                done.prints = queue_prints(folders, job)?;
+            }
             (done.result, done.original) = publish(folders, job)?;
             done.seconds = start.elapsed().as_secs_f64();
-            if let (Some(printer), Slicing::Sliced { prints, .. }) =
-                (&config.printer, &done.slicing)
-                && printer.auto_print
-            {
-                for file in prints {
-                    done.prints
-                        .push(claim_copy(&folders.print, &done.result.join(file))?);
-                }
-            }
             Ok(Outcome::Done(done))
         }
         Err(reason) => {
@@ -306,12 +305,8 @@ fn slice(
         &settings.options(),
     ) {
         Ok(sliced) => {
-            let prints = if sliced.plates.is_empty() {
-                sliced.pieces.iter().map(|p| p.file.clone()).collect()
-            } else {
-                sliced.plates.iter().map(|p| p.file.clone()).collect()
-            };
             let record = slicing_json(&sliced);
+            let prints = prints_of(&record);
             let saving = sliced.saving();
             (Slicing::Sliced { prints, saving }, record)
         }
@@ -327,27 +322,70 @@ fn slice(
     Ok(slicing)
 }
 
-/// Queues a copy of `file` for the printer in a new folder under `base` (`print/`):
-/// the result keeps its G-code whatever the queue does with its copy.
-fn claim_copy(base: &Path, file: &Path) -> Result<Job, FolderError> {
-    let name = file
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    let id = new_id();
-    let dir = base.join(&id);
-    std::fs::create_dir(&dir).map_err(at(&dir))?;
-    // Under a hidden name until complete: recovery takes a folder without a visible
-    // file for an empty one.
-    let partial = dir.join(format!(".{name}.partial"));
-    let copied = std::fs::copy(file, &partial)
-        .and_then(|_| std::fs::rename(&partial, dir.join(&name)))
-        .map_err(at(file));
-    if let Err(e) = copied {
-        let _ = std::fs::remove_dir_all(&dir);
-        return Err(e);
+/// Whether sliced plates go to the printer on their own.
+fn auto_print(config: &Config) -> bool {
+    config.printer.as_ref().is_some_and(|p| p.auto_print)
+}
+
+/// The G-code to print from a result's `slicing` record, in order: its plates, or
+/// its pieces when it has no plates; nothing when slicing failed.
+fn prints_of(slicing: &serde_json::Value) -> Vec<String> {
+    if slicing["status"] != "ok" {
+        return Vec::new();
     }
-    Ok(Job { id, dir, name })
+    let files = |key: &str| -> Vec<String> {
+        slicing[key]
+            .as_array()
+            .map(|list| {
+                list.iter()
+                    .filter_map(|p| p["gcode"].as_str().map(str::to_owned))
+                    .collect()
+            })
+            .unwrap_or_default()
+    };
+    let plates = files("plates");
+    if plates.is_empty() {
+        files("pieces")
+    } else {
+        plates
+    }
+}
+
+/// Queues a copy of each print of the computed result for the printer, before the
+/// result is published: `print/<job id>-NN/`, so doing it again after a crash finds
+/// what was already queued instead of queueing it twice. The marker [`QUEUED`] says
+/// it is done. The result keeps its G-code whatever the queue does with its copies.
+fn queue_prints(folders: &Folders, job: &Job) -> Result<Vec<Job>, FolderError> {
+    let built = job.dir.join(OUT).join(job.model());
+    let marker = job.dir.join(QUEUED);
+    let record = crate::report::read_record(&built).ok();
+    let prints = record.map(|r| prints_of(&r["slicing"])).unwrap_or_default();
+    let mut queued = Vec::with_capacity(prints.len());
+    for (k, file) in prints.iter().enumerate() {
+        let id = format!("{}-{:02}", job.id, k + 1);
+        let dir = folders.print.join(&id);
+        let from = built.join(file);
+        let name = from
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        if !marker.exists() && !dir.join(&name).exists() {
+            // A folder without its file is one a crash interrupted: start it again.
+            if dir.exists() {
+                std::fs::remove_dir_all(&dir).map_err(at(&dir))?;
+            }
+            std::fs::create_dir(&dir).map_err(at(&dir))?;
+            // Under a hidden name until complete: recovery takes a folder without a
+            // visible file for an empty one.
+            let partial = dir.join(format!(".{name}.partial"));
+            std::fs::copy(&from, &partial)
+                .and_then(|_| std::fs::rename(&partial, dir.join(&name)))
+                .map_err(at(&from))?;
+        }
+        queued.push(Job { id, dir, name });
+    }
+    write_atomic(&marker, b"")?;
+    Ok(queued)
 }
 
 /// Hands the computed result to the outbox and the original to `done/`; returns where
@@ -422,7 +460,10 @@ pub enum Recovered {
 
 /// Looks at every folder left in `work/` by an earlier run and finishes what was
 /// computed; returns the jobs to run again, oldest first.
-pub fn recover(folders: &Folders) -> Result<Vec<Recovered>, FolderError> {
+///
+/// With `auto_print`, a computed result's prints are queued (if a crash came before)
+/// ahead of publishing it; the print queue's own recovery then finds them.
+pub fn recover(folders: &Folders, auto_print: bool) -> Result<Vec<Recovered>, FolderError> {
     let mut recovered = Vec::new();
     for (dir, id, input) in claimed_folders(&folders.work)? {
         let published = dir.join(PUBLISHED).exists();
@@ -438,6 +479,9 @@ pub fn recover(folders: &Folders) -> Result<Vec<Recovered>, FolderError> {
         let job = Job { id, dir, name };
         let built = job.dir.join(OUT).join(job.model());
         if !job.name.is_empty() && is_complete(&built) && !published {
+            if auto_print {
+                queue_prints(folders, &job)?;
+            }
             publish(folders, &job)?;
             recovered.push(Recovered::Finished(job));
         } else if published {
@@ -542,7 +586,7 @@ mod tests {
         // Claimed into a folder, crashed before the rename.
         std::fs::create_dir_all(f.work.join("1-1-3")).unwrap();
 
-        let r = recover(&f).unwrap();
+        let r = recover(&f, false).unwrap();
         assert!(matches!(&r[0], Recovered::Redo(j) if j.name == "m.stl"));
         assert!(matches!(&r[1], Recovered::Finished(j) if j.name == "n.stl"));
         assert!(matches!(&r[2], Recovered::Finished(j) if j.name == "p.stl"));
@@ -550,5 +594,56 @@ mod tests {
         assert_eq!(names(&f.outbox), vec!["n", "p"]);
         assert_eq!(names(&f.done), vec!["n.stl", "p.stl"]);
         assert_eq!(names(&f.work), vec!["1-1-0"]);
+    }
+
+    #[test]
+    fn recovery_queues_the_plates_a_crash_kept_from_the_printer_once() {
+        let (_d, f) = folders();
+        let job = f.work.join("1-1-000007");
+        let built = job.join("out/m");
+        std::fs::create_dir_all(built.join("gcode")).unwrap();
+        std::fs::write(job.join("m.stl"), b"x").unwrap();
+        for k in 1..=2 {
+            std::fs::write(
+                built.join(format!("gcode/m-plate-{k}.gcode")),
+                format!("G1 X{k}\n"),
+            )
+            .unwrap();
+        }
+        let record = serde_json::json!({"slicing": {"status": "ok", "pieces": [], "plates": [
+            {"gcode": "gcode/m-plate-1.gcode"}, {"gcode": "gcode/m-plate-2.gcode"}]}});
+        std::fs::write(built.join("assembly.json"), record.to_string()).unwrap();
+        // The crash came while the second plate was being copied.
+        std::fs::create_dir_all(f.print.join("1-1-000007-01")).unwrap();
+        std::fs::write(f.print.join("1-1-000007-01/m-plate-1.gcode"), b"G1 X1\n").unwrap();
+        std::fs::create_dir_all(f.print.join("1-1-000007-02")).unwrap();
+        std::fs::write(
+            f.print.join("1-1-000007-02/.m-plate-2.gcode.partial"),
+            b"G1",
+        )
+        .unwrap();
+
+        let r = recover(&f, true).unwrap();
+        assert!(matches!(&r[0], Recovered::Finished(j) if j.name == "m.stl"));
+        assert_eq!(names(&f.print), ["1-1-000007-01", "1-1-000007-02"]);
+        assert_eq!(names(&f.print.join("1-1-000007-01")), ["m-plate-1.gcode"]);
+        assert_eq!(names(&f.print.join("1-1-000007-02")), ["m-plate-2.gcode"]);
+        assert_eq!(
+            std::fs::read_to_string(f.print.join("1-1-000007-02/m-plate-2.gcode")).unwrap(),
+            "G1 X2\n"
+        );
+        assert_eq!(names(&f.outbox), ["m"]);
+        assert!(names(&f.work).is_empty());
+    }
+
+    #[test]
+    fn prints_are_the_plates_or_else_the_pieces() {
+        let plates = serde_json::json!({"status": "ok",
+            "pieces": [{"gcode": "gcode/a-01.gcode"}], "plates": [{"gcode": "gcode/a-plate-1.gcode"}]});
+        assert_eq!(prints_of(&plates), ["gcode/a-plate-1.gcode"]);
+        let pieces = serde_json::json!({"status": "ok",
+            "pieces": [{"gcode": "gcode/a-01.gcode"}, {"gcode": "gcode/a-02.gcode"}], "plates": []});
+        assert_eq!(prints_of(&pieces), ["gcode/a-01.gcode", "gcode/a-02.gcode"]);
+        assert!(prints_of(&serde_json::json!({"status": "failed", "reason": "x"})).is_empty());
     }
 }

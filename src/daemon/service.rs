@@ -67,7 +67,8 @@ async fn serve(config: Config) -> Result<(), DaemonError> {
     folders.create()?;
     let status = Arc::new(Mutex::new(Status::new()));
     let mut queue: VecDeque<Job> = VecDeque::new();
-    for r in job::recover(&folders)? {
+    let auto_print = config.printer.as_ref().is_some_and(|p| p.auto_print);
+    for r in job::recover(&folders, auto_print)? {
         match r {
             Recovered::Finished(j) => {
                 info!(job = %j.id, file = %j.name, "finished a job an earlier run had computed")
@@ -296,17 +297,21 @@ fn report(
     result: Result<Outcome, String>,
     prints: Option<&mpsc::UnboundedSender<Job>>,
 ) {
+    // The prints first: they are on disk already, and a status lock poisoned by a
+    // panic elsewhere must not keep them from the printer.
+    if let Ok(Outcome::Done(d)) = &result {
+        for print in &d.prints {
+            info!(job = %print.id, file = %print.name, "queued for the printer");
+            if let Some(tx) = prints {
+                let _ = tx.send(print.clone());
+            }
+        }
+    }
     let Ok(mut s) = status.lock() else { return };
     match result {
         Ok(Outcome::Done(d)) => {
             if let Slicing::Failed(reason) = &d.slicing {
                 warn!(job = %job.id, file = %job.name, reason = %reason, "sliced: failed; the pieces are in the result without G-code");
-            }
-            for print in &d.prints {
-                info!(job = %print.id, file = %print.name, "queued for the printer");
-                if let Some(tx) = prints {
-                    let _ = tx.send(print.clone());
-                }
             }
             info!(
                 job = %job.id,

@@ -2,10 +2,9 @@
 
 use std::collections::HashMap;
 use std::collections::hash_map::Entry;
-use std::fs::{self, File, OpenOptions};
+use std::fs;
 use std::io::{self, BufWriter, Cursor, Write};
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicU64, Ordering};
 
 use glam::DVec3;
 
@@ -472,38 +471,7 @@ fn excerpt(text: &str) -> String {
 /// Writes `mesh` as binary STL, atomically: a crash leaves the old file or the new one,
 /// never half of one.
 pub fn write_stl(path: &Path, mesh: &Mesh) -> io::Result<()> {
-    static COUNTER: AtomicU64 = AtomicU64::new(0);
-    let name = path.file_name().ok_or_else(|| {
-        io::Error::new(io::ErrorKind::InvalidInput, "the STL path has no file name")
-    })?;
-    let dir = match path.parent() {
-        Some(d) if !d.as_os_str().is_empty() => d,
-        _ => Path::new("."),
-    };
-    // Same directory, so the rename stays on one filesystem; pid and counter keep
-    // concurrent writers apart.
-    let tmp = dir.join(format!(
-        ".{}.{}-{}.tmp",
-        name.to_string_lossy(),
-        std::process::id(),
-        COUNTER.fetch_add(1, Ordering::Relaxed)
-    ));
-    let written = write_synced(&tmp, mesh).and_then(|()| fs::rename(&tmp, path));
-    if written.is_err() {
-        let _ = fs::remove_file(&tmp);
-    }
-    written?;
-    // Persist the rename itself; some filesystems cannot sync a directory, which is fine.
-    if let Ok(d) = File::open(dir) {
-        let _ = d.sync_all();
-    }
-    Ok(())
-}
-
-fn write_synced(tmp: &Path, mesh: &Mesh) -> io::Result<()> {
-    let mut file = OpenOptions::new().write(true).create_new(true).open(tmp)?;
-    write_stl_to(&mut file, mesh)?;
-    file.sync_all()
+    crate::atomic::write_with(path, |file| write_stl_to(file, mesh))
 }
 
 /// Writes `mesh` as binary STL (f32) with per-face normals computed from the geometry.

@@ -81,30 +81,13 @@ pub fn write_result(
         return Err(ReportError::Exists(target));
     }
     std::fs::create_dir_all(out).map_err(io(out))?;
-    let stamp = format!("{}-{}", std::process::id(), unique());
-    let tmp = out.join(format!(".{model}.partial-{stamp}"));
-    let result = fill(&tmp, model, source_file, d, config).and_then(|()| {
-        if target.exists() {
-            let old = out.join(format!(".{model}.old-{stamp}"));
-            std::fs::rename(&target, &old).map_err(io(&target))?;
-            std::fs::rename(&tmp, &target).map_err(io(&target))?;
-            let _ = std::fs::remove_dir_all(&old);
-        } else {
-            std::fs::rename(&tmp, &target).map_err(io(&target))?;
-        }
-        Ok(())
-    });
+    let tmp = crate::atomic::temporary_beside(&target, "partial");
+    let result = fill(&tmp, model, source_file, d, config)
+        .and_then(|()| crate::atomic::replace_dir(&tmp, &target).map_err(io(&target)));
     if result.is_err() {
         let _ = std::fs::remove_dir_all(&tmp);
     }
     result.map(|()| target)
-}
-
-/// A number no other call in this process has used (for temporary names).
-fn unique() -> u64 {
-    use std::sync::atomic::{AtomicU64, Ordering};
-    static NEXT: AtomicU64 = AtomicU64::new(0);
-    NEXT.fetch_add(1, Ordering::Relaxed)
 }
 
 fn fill(
@@ -165,7 +148,7 @@ pub fn read_record(dir: &Path) -> Result<serde_json::Value, ReportError> {
 }
 
 /// Adds (or replaces) the `slicing` section of the result in `dir`, and draws the sheet
-/// again from the new record. Each file is replaced by one rename.
+/// again from the new record. Each file is replaced whole (the record first).
 pub fn record_slicing(dir: &Path, slicing: serde_json::Value) -> Result<(), ReportError> {
     let mut json = read_record(dir)?;
     if let Some(o) = json.as_object_mut() {
@@ -176,18 +159,6 @@ pub fn record_slicing(dir: &Path, slicing: serde_json::Value) -> Result<(), Repo
     replace_file(&dir.join("assembly.html"), assembly_html(&json).as_bytes())
 }
 
-/// Writes `bytes` under a temporary name beside `path`, then renames it over `path`.
 fn replace_file(path: &Path, bytes: &[u8]) -> Result<(), ReportError> {
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    let tmp = path.with_file_name(format!(".{name}.{}-{}", std::process::id(), unique()));
-    let result = std::fs::write(&tmp, bytes)
-        .and_then(|()| std::fs::rename(&tmp, path))
-        .map_err(io(path));
-    if result.is_err() {
-        let _ = std::fs::remove_file(&tmp);
-    }
-    result
+    crate::atomic::write_file(path, bytes).map_err(io(path))
 }

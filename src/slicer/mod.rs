@@ -29,8 +29,8 @@ pub use plate::{Placement, Plate, arrange, plate_mesh};
 pub const PLACEHOLDERS: [&str; 4] = ["{input}", "{output}", "{config}", "{support}"];
 
 /// The placeholders every argument list needs: without them cleave cannot say what to
-/// slice, where to, or whether with support.
-pub const REQUIRED_PLACEHOLDERS: [&str; 3] = ["{input}", "{output}", "{support}"];
+/// slice or where to. (Without `{support}` its flags go before `{input}`.)
+pub const REQUIRED_PLACEHOLDERS: [&str; 2] = ["{input}", "{output}"];
 
 /// How to run the slicer.
 #[derive(Clone, Debug, PartialEq)]
@@ -98,8 +98,9 @@ pub enum ArgumentsError {
     Missing(&'static str),
 }
 
-/// Checks an argument list: placeholders only as whole arguments, the required ones present.
-pub fn check_arguments(arguments: &[String]) -> Result<(), ArgumentsError> {
+/// Checks an argument list: placeholders only as whole arguments, the required ones
+/// present, and `{config}` too when there is a `profile` (else it would be ignored).
+pub fn check_arguments(arguments: &[String], profile: bool) -> Result<(), ArgumentsError> {
     for a in arguments {
         if PLACEHOLDERS.contains(&a.as_str()) {
             continue;
@@ -116,7 +117,10 @@ pub fn check_arguments(arguments: &[String]) -> Result<(), ArgumentsError> {
             });
         }
     }
-    for p in REQUIRED_PLACEHOLDERS {
+    let needed = REQUIRED_PLACEHOLDERS
+        .iter()
+        .chain(profile.then_some(&"{config}"));
+    for &p in needed {
         if !arguments.iter().any(|a| a == p) {
             return Err(ArgumentsError::Missing(p));
         }
@@ -168,6 +172,9 @@ pub enum SliceError {
         /// What it said last.
         reason: String,
     },
+    /// Waiting for it failed.
+    #[error("lost track of the slicer: {0}")]
+    Lost(std::io::Error),
     /// It ran past the timeout and was stopped.
     #[error("the slicer took longer than {0} s and was stopped")]
     TimedOut(f64),
@@ -190,58 +197,50 @@ pub enum SliceError {
 impl Slicer {
     /// Slices `job.input` into `job.output` and reads the result.
     ///
-    /// The slicer writes to a temporary name beside `job.output`, which is renamed only
-    /// once the slicer has succeeded and its G-code reads back; on any failure nothing
-    /// is left at either name.
+    /// The slicer works in a private hidden folder beside `job.output` (PrusaSlicer
+    /// writes `<output>.tmp` and renames it, and a profile may be generated there); its
+    /// G-code is renamed to `job.output` only once the slicer has succeeded and the
+    /// G-code reads back, and the folder is removed whatever happens.
     pub fn slice(&self, job: &SliceJob<'_>) -> Result<GcodeStats, SliceError> {
-        let partial = temporary_beside(job.output, "partial");
-        let generated = match &self.profile {
-            Some(_) => None,
-            None => {
-                let path = temporary_beside(job.output, "ini");
-                let bed = job
-                    .oversize_bed
-                    .map_or(self.build_volume, |b| b.max(self.build_volume));
-                std::fs::write(&path, generated_profile(bed)).map_err(|source| SliceError::Io {
-                    path: path.clone(),
-                    source,
-                })?;
-                Some(path)
-            }
+        let work = crate::atomic::temporary_beside(job.output, "slicing");
+        let io = |path: &Path| {
+            let path = path.to_path_buf();
+            move |source| SliceError::Io { path, source }
         };
-        let config = self
-            .profile
-            .clone()
-            .or_else(|| generated.clone())
-            .unwrap_or_default();
-        let mut support = vec![if job.support {
-            "--support-material".to_owned()
-        } else {
-            "--no-support-material".to_owned()
-        }];
-        if let (Some(bed), Some(_)) = (job.oversize_bed, &self.profile) {
-            // A user's profile has its own bed: widen it on the command line, which
-            // PrusaSlicer lets override what `--load` read.
-            support.extend(bed_arguments(bed.max(self.build_volume)));
-        }
-        let arguments = expand(&self.arguments, job.input, &partial, &config, &support);
-        let outcome = run::run(&self.executable, &arguments, self.timeout).and_then(|()| {
+        std::fs::create_dir(&work).map_err(io(&work))?;
+        let outcome = (|| {
+            let partial = work.join("out.gcode");
+            let config = match &self.profile {
+                Some(profile) => profile.clone(),
+                None => {
+                    let path = work.join("profile.ini");
+                    let bed = job
+                        .oversize_bed
+                        .map_or(self.build_volume, |b| b.max(self.build_volume));
+                    std::fs::write(&path, generated_profile(bed)).map_err(io(&path))?;
+                    path
+                }
+            };
+            let mut mode = vec![if job.support {
+                "--support-material".to_owned()
+            } else {
+                "--no-support-material".to_owned()
+            }];
+            if let (Some(bed), Some(_)) = (job.oversize_bed, &self.profile) {
+                // A user's profile has its own bed: widen it on the command line, which
+                // PrusaSlicer lets override what `--load` read.
+                mode.extend(bed_arguments(bed.max(self.build_volume)));
+            }
+            let arguments = expand(&self.arguments, job.input, &partial, &config, &mode);
+            run::run(&self.executable, &arguments, self.timeout)?;
             if std::fs::metadata(&partial).map_or(true, |m| m.len() == 0) {
                 return Err(SliceError::NoOutput);
             }
             let stats = gcode_stats_file(&partial)?;
-            std::fs::rename(&partial, job.output).map_err(|source| SliceError::Io {
-                path: job.output.to_path_buf(),
-                source,
-            })?;
+            std::fs::rename(&partial, job.output).map_err(io(job.output))?;
             Ok(stats)
-        });
-        if outcome.is_err() {
-            let _ = std::fs::remove_file(&partial);
-        }
-        if let Some(path) = generated {
-            let _ = std::fs::remove_file(path);
-        }
+        })();
+        let _ = std::fs::remove_dir_all(&work);
         outcome
     }
 
@@ -264,7 +263,9 @@ impl Slicer {
 
     /// The slicer's name and version, as it reports it (`--help`'s first line), for the record.
     pub fn version(&self) -> Result<String, SliceError> {
-        let line = run::first_line(&self.executable, &["--help".to_owned()], self.timeout)?;
+        // `--help` answers at once; a program that does not is as good as missing.
+        let timeout = self.timeout.min(Duration::from_secs(20));
+        let line = run::first_line(&self.executable, &["--help".to_owned()], timeout)?;
         // "PrusaSlicer-2.5.0+UNKNOWN based on Slic3r (with GUI support)"
         Ok(match line.split_once(" based on ") {
             Some((name, _)) => name.to_owned(),
@@ -273,37 +274,33 @@ impl Slicer {
     }
 }
 
-/// Substitutes the placeholders; `support` may stand for several arguments.
+/// Substitutes the placeholders; `{support}` stands for all of `mode`, which goes
+/// before the first `{input}` when the list lacks `{support}`.
 fn expand(
     arguments: &[String],
     input: &Path,
     output: &Path,
     config: &Path,
-    support: &[String],
+    mode: &[String],
 ) -> Vec<std::ffi::OsString> {
-    let mut out = Vec::with_capacity(arguments.len() + support.len());
+    let mut mode_placed = !arguments.iter().any(|a| a == "{support}");
+    let mut out = Vec::with_capacity(arguments.len() + mode.len());
     for a in arguments {
         match a.as_str() {
-            "{input}" => out.push(input.as_os_str().to_owned()),
+            "{input}" => {
+                if mode_placed {
+                    out.extend(mode.iter().map(Into::into));
+                    mode_placed = false;
+                }
+                out.push(input.as_os_str().to_owned());
+            }
             "{output}" => out.push(output.as_os_str().to_owned()),
             "{config}" => out.push(config.as_os_str().to_owned()),
-            "{support}" => out.extend(support.iter().map(Into::into)),
+            "{support}" => out.extend(mode.iter().map(Into::into)),
             _ => out.push(a.into()),
         }
     }
     out
-}
-
-/// A hidden name next to `path` that no other slice in this process uses.
-fn temporary_beside(path: &Path, what: &str) -> PathBuf {
-    use std::sync::atomic::{AtomicU64, Ordering};
-    static NEXT: AtomicU64 = AtomicU64::new(0);
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    let n = NEXT.fetch_add(1, Ordering::Relaxed);
-    path.with_file_name(format!(".{name}.{}-{n}.{what}", std::process::id()))
 }
 
 /// The size of the rectangle a profile's `bed_shape = 0x0,250x0,250x210,0x210` spans.
@@ -372,26 +369,37 @@ mod tests {
 
     #[test]
     fn the_default_arguments_are_valid() {
-        assert_eq!(check_arguments(&default_arguments()), Ok(()));
+        assert_eq!(check_arguments(&default_arguments(), true), Ok(()));
     }
 
     #[test]
     fn placeholders_must_be_whole_known_and_present() {
         assert_eq!(
-            check_arguments(&args(&["-o", "out/{output}", "{input}", "{support}"])),
+            check_arguments(
+                &args(&["-o", "out/{output}", "{input}", "{support}"]),
+                false
+            ),
             Err(ArgumentsError::Embedded {
                 argument: "out/{output}".into()
             })
         );
         assert_eq!(
-            check_arguments(&args(&["{inptu}", "{output}", "{support}"])),
+            check_arguments(&args(&["{inptu}", "{output}", "{support}"]), false),
             Err(ArgumentsError::Unknown {
                 argument: "{inptu}".into()
             })
         );
         assert_eq!(
-            check_arguments(&args(&["{input}", "{output}"])),
-            Err(ArgumentsError::Missing("{support}"))
+            check_arguments(&args(&["{input}", "{output}"]), false),
+            Ok(())
+        );
+        assert_eq!(
+            check_arguments(&args(&["{input}", "{output}"]), true),
+            Err(ArgumentsError::Missing("{config}"))
+        );
+        assert_eq!(
+            check_arguments(&args(&["{output}", "{support}"]), false),
+            Err(ArgumentsError::Missing("{input}"))
         );
     }
 
@@ -438,6 +446,21 @@ mod tests {
         );
         assert_eq!(profile_bed("bed_shape = nonsense"), None);
         assert_eq!(profile_bed("layer_height = 0.2"), None);
+    }
+
+    #[test]
+    fn without_support_placeholder_the_flags_go_before_the_input() {
+        let out = expand(
+            &args(&["-g", "{input}", "-o", "{output}"]),
+            Path::new("a.stl"),
+            Path::new("a.gcode"),
+            Path::new("p.ini"),
+            &["--no-support-material".into()],
+        );
+        assert_eq!(
+            out,
+            ["-g", "--no-support-material", "a.stl", "-o", "a.gcode"]
+        );
     }
 
     #[test]

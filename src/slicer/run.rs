@@ -48,7 +48,14 @@ pub(super) fn first_line(
     timeout: Duration,
 ) -> Result<String, SliceError> {
     let arguments: Vec<OsString> = arguments.iter().map(Into::into).collect();
-    let (_, output) = run_capturing(program, &arguments, timeout)?;
+    let (status, output) = run_capturing(program, &arguments, timeout)?;
+    if !status.success() {
+        // A broken install (a library missing) answers too, but not with a version.
+        return Err(SliceError::Failed {
+            code: status.code().unwrap_or(-1),
+            reason: failure_reason(&output),
+        });
+    }
     Ok(output
         .lines()
         .map(str::trim)
@@ -62,11 +69,14 @@ fn run_capturing(
     arguments: &[OsString],
     timeout: Duration,
 ) -> Result<(ExitStatus, String), SliceError> {
+    use std::os::unix::process::CommandExt;
+    // Its own process group, so a wrapper script and whatever it started stop together.
     let mut child = Command::new(program)
         .args(arguments)
         .stdin(Stdio::null())
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
+        .process_group(0)
         .spawn()
         .map_err(|source| match source.kind() {
             std::io::ErrorKind::NotFound => SliceError::Missing(program.to_path_buf()),
@@ -78,14 +88,19 @@ fn run_capturing(
     // Both pipes are drained while the child runs, or a full pipe would stall it.
     let stdout = child.stdout.take().map(drain);
     let stderr = child.stderr.take().map(drain);
+    let group = child.id();
+    let stop = |child: &mut std::process::Child| {
+        kill_group(group);
+        let _ = child.kill();
+        let _ = child.wait();
+    };
     let start = Instant::now();
     let mut pause = Duration::from_millis(5);
     let status = loop {
         match child.try_wait() {
             Ok(Some(status)) => break status,
             Ok(None) if start.elapsed() >= timeout => {
-                let _ = child.kill();
-                let _ = child.wait();
+                stop(&mut child);
                 return Err(SliceError::TimedOut(timeout.as_secs_f64()));
             }
             Ok(None) => {
@@ -93,19 +108,27 @@ fn run_capturing(
                 pause = (pause * 2).min(Duration::from_millis(100));
             }
             Err(source) => {
-                let _ = child.kill();
-                let _ = child.wait();
-                return Err(SliceError::Start {
-                    path: program.to_path_buf(),
-                    source,
-                });
+                stop(&mut child);
+                return Err(SliceError::Lost(source));
             }
         }
     };
+    // Anything it left running would hold the pipes open and the slice's files busy.
+    kill_group(group);
     let mut output = collect(stdout);
     output.push('\n');
     output.push_str(&collect(stderr));
     Ok((status, output))
+}
+
+/// Kills every process left in the slicer's process group.
+fn kill_group(group: u32) {
+    if let Ok(pgid) = libc::pid_t::try_from(group) {
+        // SAFETY: killpg only sends a signal; a group that is gone gives ESRCH.
+        unsafe {
+            libc::killpg(pgid, libc::SIGKILL);
+        }
+    }
 }
 
 /// Reads a pipe to its end on a thread, keeping the last [`KEPT_BYTES`].
@@ -249,6 +272,18 @@ mod tests {
             run(Path::new("/nonexistent/slicer"), &[], long),
             Err(SliceError::Missing(_))
         ));
+        // A wrapper's child goes with it: the pipes close and nothing keeps running.
+        let start = Instant::now();
+        assert!(matches!(
+            run(sh, &arg("sleep 30 & sleep 30"), Duration::from_millis(300)),
+            Err(SliceError::TimedOut(_))
+        ));
+        assert!(run(sh, &arg("sleep 30 & exit 0"), long).is_ok());
+        assert!(
+            start.elapsed() < Duration::from_secs(5),
+            "{:?}",
+            start.elapsed()
+        );
     }
 
     #[test]
