@@ -19,6 +19,44 @@ pub fn temporary_beside(path: &Path, what: &str) -> PathBuf {
     path.with_file_name(format!(".{name}.{}-{n}.{what}", std::process::id()))
 }
 
+/// Removes what [`temporary_beside`] named beside `path` for `what` and a process that
+/// no longer runs left behind (killed half-way); another live process's are its own.
+pub fn remove_stale(path: &Path, what: &str) {
+    let (Some(dir), Some(name)) = (path.parent(), path.file_name()) else {
+        return;
+    };
+    let prefix = format!(".{}.", name.to_string_lossy());
+    let suffix = format!(".{what}");
+    let Ok(entries) = std::fs::read_dir(if dir.as_os_str().is_empty() {
+        Path::new(".")
+    } else {
+        dir
+    }) else {
+        return;
+    };
+    for entry in entries.flatten() {
+        let file = entry.file_name().to_string_lossy().into_owned();
+        let Some(middle) = file
+            .strip_prefix(&prefix)
+            .and_then(|m| m.strip_suffix(&suffix))
+        else {
+            continue;
+        };
+        let Some(pid) = middle.split('-').next().and_then(|p| p.parse::<u32>().ok()) else {
+            continue;
+        };
+        let alive = pid == std::process::id() || Path::new(&format!("/proc/{pid}")).exists();
+        if !alive {
+            let p = entry.path();
+            let _ = if p.is_dir() {
+                std::fs::remove_dir_all(&p)
+            } else {
+                std::fs::remove_file(&p)
+            };
+        }
+    }
+}
+
 /// Writes `path` through `write`, synced, then renamed into place.
 pub fn write_with(path: &Path, write: impl FnOnce(&mut File) -> io::Result<()>) -> io::Result<()> {
     if path.file_name().is_none() {
@@ -110,6 +148,25 @@ mod tests {
         assert_eq!(std::fs::read(&path).unwrap(), b"old");
         assert_eq!(names(dir.path()), ["a.json"]);
         assert!(write_file(&dir.path().join("no/such/dir/x"), b"").is_err());
+    }
+
+    #[test]
+    fn leftovers_of_dead_processes_are_removed_and_live_ones_kept() {
+        let dir = tempfile::tempdir().unwrap();
+        let target = dir.path().join("gcode");
+        let mine = temporary_beside(&target, "partial");
+        std::fs::create_dir_all(&mine).unwrap();
+        // No process has pid 2^31 - 2 (Linux pids stay below 2^22).
+        let dead = dir.path().join(".gcode.2147483646-0.partial");
+        std::fs::create_dir_all(dead.join("inner")).unwrap();
+        std::fs::write(dir.path().join(".gcode.2147483646-1.other"), b"").unwrap();
+        remove_stale(&target, "partial");
+        let mut left = names(dir.path());
+        left.sort();
+        let mine = mine.file_name().unwrap().to_string_lossy().into_owned();
+        let mut expected = vec![".gcode.2147483646-1.other".to_owned(), mine];
+        expected.sort();
+        assert_eq!(left, expected);
     }
 
     #[test]

@@ -216,6 +216,7 @@ pub fn slice_result(
     let start = Instant::now();
     let version = slicer.version().map_err(SlicingError::Slicer)?;
     let target = dir.join(GCODE_DIR);
+    crate::atomic::remove_stale(&target, "partial");
     let tmp = crate::atomic::temporary_beside(&target, "partial");
     let scratch = tmp.join(".scratch");
     std::fs::create_dir_all(&scratch).map_err(io(&scratch))?;
@@ -316,7 +317,11 @@ fn plan(
                 continue;
             }
             let stl = scratch.join(format!("{model}-plate-{}.stl", k + 1));
-            write_stl(&stl, &plate_mesh(&refs, plate)).map_err(io(&stl))?;
+            let merged = plate_mesh(&refs, plate).ok_or_else(|| SlicingError::Io {
+                path: stl.clone(),
+                source: std::io::Error::other("the plate's pieces do not merge into one mesh"),
+            })?;
+            write_stl(&stl, &merged).map_err(io(&stl))?;
             tasks.push(Task {
                 what: What::Plate(k, on),
                 input: stl,

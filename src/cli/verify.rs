@@ -5,18 +5,18 @@ use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 use clap::Args;
-use cleave::daemon::config::{Config, SlicerSettings};
+use cleave::daemon::config::Config;
 use cleave::decompose::decompose;
 use cleave::printability::{OverhangOptions, PoseOptions};
 use cleave::report::{
-    read_record, record_slicing, slicing_failed_json, slicing_json, write_result,
+    duration_text, read_record, record_slicing, slicing_failed_json, slicing_json, write_result,
 };
 use cleave::slicing::{Original, Sliced, slice_result};
 use glam::DVec3;
 use serde_json::{Value, json};
 
 use super::decompose::model_name;
-use super::{load_solid, print_json, round};
+use super::{load_solid, print_json};
 
 /// Arguments of `cleave verify`.
 #[derive(Args)]
@@ -86,7 +86,7 @@ pub(crate) fn run(args: VerifyArgs) -> anyhow::Result<()> {
     } else {
         from_model(&args, &config)?
     };
-    let slicer = settings_slicer(&settings, target.build_volume_mm);
+    let slicer = settings.slicer(target.build_volume_mm);
     let sliced = slice_result(
         &target.dir,
         &target.model,
@@ -101,9 +101,18 @@ pub(crate) fn run(args: VerifyArgs) -> anyhow::Result<()> {
     let sliced = match sliced {
         Ok(s) => s,
         Err(e) => {
-            // The result stays whole; its record says why it has no G-code.
+            // The result stays whole. G-code from an earlier slicing stays too, and so
+            // does the record of it; without any, the record says why there is none.
+            let earlier = read_record(&target.dir).is_ok_and(|r| r["slicing"]["status"] == "ok")
+                && target.dir.join(cleave::slicing::GCODE_DIR).is_dir();
+            if earlier {
+                anyhow::bail!(
+                    "{}: {e} (the G-code sliced before is kept)",
+                    target.dir.display()
+                );
+            }
             let _ = record_slicing(&target.dir, slicing_failed_json(&e.to_string()));
-            return Err(anyhow::anyhow!("{}: {e}", target.dir.display()));
+            anyhow::bail!("{}: {e}", target.dir.display());
         }
     };
     record_slicing(&target.dir, slicing_json(&sliced))?;
@@ -113,10 +122,6 @@ pub(crate) fn run(args: VerifyArgs) -> anyhow::Result<()> {
         print_summary(&target, &sliced);
         Ok(())
     }
-}
-
-fn settings_slicer(settings: &SlicerSettings, build_volume_mm: [f64; 3]) -> cleave::slicer::Slicer {
-    settings.slicer(build_volume_mm)
 }
 
 /// Decomposes an STL as the daemon would with `config`, and writes its result.
@@ -160,10 +165,15 @@ fn from_result(args: &VerifyArgs, config: &Config) -> anyhow::Result<Target> {
         dir.display()
     );
     let recorded = record["source"]["path"].as_str().map(PathBuf::from);
-    let original = match (&args.original, &recorded) {
-        (Some(path), _) => path.clone(),
-        (None, Some(path)) if path.is_file() => path.clone(),
-        (None, _) => anyhow::bail!(
+    // A daemon's result sits in ROOT/outbox/<name>, its original in ROOT/done/.
+    let in_done = record["source"]["file"]
+        .as_str()
+        .and_then(|file| Some(dir.parent()?.parent()?.join("done").join(file)));
+    let original = match (&args.original, &recorded, &in_done) {
+        (Some(path), _, _) => path.clone(),
+        (None, Some(path), _) if path.is_file() => path.clone(),
+        (None, _, Some(path)) if path.is_file() => path.clone(),
+        (None, _, _) => anyhow::bail!(
             "cannot find the original model{}; pass it with --original FILE",
             recorded
                 .map(|p| format!(" at {}", p.display()))
@@ -183,8 +193,9 @@ fn from_result(args: &VerifyArgs, config: &Config) -> anyhow::Result<Target> {
                 .as_f64()
                 .unwrap_or(defaults.bed_tolerance_mm),
         );
-    let build_volume_mm =
-        vec3(&settings["build_volume_mm"]).unwrap_or(config.search.build_volume_mm);
+    // The pieces were cut for the recorded printer (none recorded: no limit).
+    let build_volume = vec3(&settings["build_volume_mm"]);
+    let build_volume_mm = build_volume.unwrap_or(config.search.build_volume_mm);
     let model = record["source"]["file"]
         .as_str()
         .map(|f| model_name(Path::new(f)))
@@ -193,7 +204,7 @@ fn from_result(args: &VerifyArgs, config: &Config) -> anyhow::Result<Target> {
         original: load_solid(&original)?.mesh,
         pose: PoseOptions::default()
             .with_overhang(overhang)
-            .with_build_volume(Some(DVec3::from(build_volume_mm))),
+            .with_build_volume(build_volume.map(DVec3::from)),
         dir,
         model,
         pieces,
@@ -210,39 +221,19 @@ fn vec3(v: &Value) -> Option<[f64; 3]> {
     ])
 }
 
-/// The report `--json` prints: the saving's figures at the top level, then the files.
+/// The report `--json` prints: the saving's figures at the top level (`null` when
+/// not measured), then the record's `slicing` section as written.
 fn report_json(target: &Target, sliced: &Sliced) -> Value {
-    let saving = sliced.saving();
-    let get = |f: fn(&cleave::slicing::SupportSaving) -> f64, digits| {
-        saving.as_ref().map(|s| round(f(s), digits))
-    };
-    json!({
+    let mut out = json!({
         "result": target.dir.display().to_string(),
         "model": target.model,
-        "slicer": sliced.slicer,
-        "support_before_cm3": get(|s| s.support_before_cm3, 3),
-        "support_after_cm3": get(|s| s.support_after_cm3, 3),
-        "support_as_given_cm3": saving.and_then(|s| s.support_as_given_cm3).map(|v| round(v, 3)),
-        "saving_cm3": get(|s| s.saving_cm3, 3),
-        "saving_pct": get(|s| s.saving_pct, 2),
-        "filament_before_cm3": get(|s| s.filament_before_cm3, 3),
-        "filament_after_cm3": get(|s| s.filament_after_cm3, 3),
-        "time_before_s": get(|s| s.time_before_s, 0),
-        "time_after_s": get(|s| s.time_after_s, 0),
-        "pieces": sliced.pieces.iter().map(|p| json!({
-            "gcode": p.file,
-            "filament_cm3": round(p.stats.filament_cm3(), 3),
-            "time_s": p.stats.time_s,
-            "support_cm3": p.with_support.as_ref().map(|s| round(s.support_cm3(), 3)),
-        })).collect::<Vec<_>>(),
-        "plates": sliced.plates.iter().map(|p| json!({
-            "gcode": p.file,
-            "pieces": p.pieces.iter().map(|i| i + 1).collect::<Vec<_>>(),
-            "filament_cm3": round(p.stats.filament_cm3(), 3),
-            "time_s": p.stats.time_s,
-        })).collect::<Vec<_>>(),
-        "wall_s": round(sliced.wall_s, 2),
-    })
+    });
+    let slicing = slicing_json(sliced);
+    if let (Some(o), Some(support)) = (out.as_object_mut(), slicing["support"].as_object()) {
+        o.extend(support.clone());
+    }
+    out["slicing"] = slicing;
+    out
 }
 
 fn print_summary(target: &Target, sliced: &Sliced) {
@@ -275,8 +266,8 @@ fn print_summary(target: &Target, sliced: &Sliced) {
         );
         println!(
             "  time      before {:>12}   after {:>12}",
-            duration(s.time_before_s),
-            duration(s.time_after_s)
+            duration_text(s.time_before_s),
+            duration_text(s.time_after_s)
         );
     }
     for (k, p) in sliced.plates.iter().enumerate() {
@@ -286,19 +277,8 @@ fn print_summary(target: &Target, sliced: &Sliced) {
             k + 1,
             on.join(", "),
             p.stats.filament_cm3(),
-            duration(p.stats.time_s.unwrap_or(0.0)),
+            duration_text(p.stats.time_s.unwrap_or(0.0)),
             p.file
         );
-    }
-}
-
-/// `3h 12m`, `12m 5s`.
-fn duration(seconds: f64) -> String {
-    let s = seconds.round() as u64;
-    let (h, m, sec) = (s / 3600, s / 60 % 60, s % 60);
-    if h > 0 {
-        format!("{h}h {m:02}m")
-    } else {
-        format!("{m}m {sec:02}s")
     }
 }

@@ -15,7 +15,7 @@ pub use json::{assembly_json, slicing_failed_json, slicing_json};
 pub use pictures::{
     PICTURE_SIZE, PictureOptions, Pictures, colour_hex, piece_colour, render_pictures,
 };
-pub use sheet::assembly_html;
+pub use sheet::{assembly_html, duration_text};
 pub use steps::{Step, assembly_steps};
 
 use crate::decompose::{DecomposeConfig, Decomposition};
@@ -81,6 +81,7 @@ pub fn write_result(
         return Err(ReportError::Exists(target));
     }
     std::fs::create_dir_all(out).map_err(io(out))?;
+    crate::atomic::remove_stale(&target, "partial");
     let tmp = crate::atomic::temporary_beside(&target, "partial");
     let result = fill(&tmp, model, source_file, d, config)
         .and_then(|()| crate::atomic::replace_dir(&tmp, &target).map_err(io(&target)));

@@ -24,6 +24,8 @@ macro_rules! put {
 
 mod slicing;
 
+pub use slicing::duration_text;
+
 /// The assembly sheet: a self-contained HTML page rendered only from the assembly.json record.
 pub fn assembly_html(record: &Value) -> String {
     let source = record

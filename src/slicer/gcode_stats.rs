@@ -35,7 +35,7 @@ pub struct GcodeStats {
 }
 
 impl GcodeStats {
-    /// Filament length in cm³ given a diameter (mm).
+    /// The volume (cm³) of `length_mm` of filament of `diameter_mm`.
     pub fn cm3(length_mm: f64, diameter_mm: f64) -> f64 {
         let r = diameter_mm / 2.0;
         std::f64::consts::PI * r * r * length_mm / 1000.0
@@ -376,7 +376,6 @@ fn parse_time_s(text: &str) -> Option<f64> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use std::process::Command;
 
     fn stats(text: &str) -> GcodeStats {
         gcode_stats(text.as_bytes()).unwrap()
@@ -538,100 +537,5 @@ mod tests {
             err.to_string().contains("empty.gcode: the file is empty"),
             "{err}"
         );
-    }
-
-    /// `prusa-slicer` if it runs, else None (skip); CI sets CLEAVE_REQUIRE_SLICER to make it fail.
-    fn slicer_available() -> bool {
-        let found = Command::new("prusa-slicer")
-            .arg("--help")
-            .output()
-            .is_ok_and(|o| o.status.success());
-        if !found {
-            assert!(
-                std::env::var_os("CLEAVE_REQUIRE_SLICER").is_none(),
-                "CLEAVE_REQUIRE_SLICER is set but `prusa-slicer --help` did not run \
-                 (install PrusaSlicer 2.5 and put prusa-slicer on PATH)"
-            );
-            eprintln!("SKIPPED: prusa-slicer not found on PATH");
-        }
-        found
-    }
-
-    fn shared_mesh(name: &str) -> Option<PathBuf> {
-        let path = Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("../shared/meshes")
-            .join(name);
-        if path.is_file() {
-            return Some(path);
-        }
-        assert!(
-            std::env::var_os("CLEAVE_REQUIRE_SHARED").is_none(),
-            "CLEAVE_REQUIRE_SHARED is set but {} is missing",
-            path.display()
-        );
-        eprintln!("SKIPPED: {} not found", path.display());
-        None
-    }
-
-    fn slice(mesh: &Path, out: &Path, extra: &[&str]) -> GcodeStats {
-        let output = Command::new("prusa-slicer")
-            .args(["--export-gcode", "--support-material"])
-            .args(extra)
-            .arg("-o")
-            .arg(out)
-            .arg(mesh)
-            .output()
-            .unwrap();
-        assert!(
-            output.status.success(),
-            "prusa-slicer failed: {}",
-            String::from_utf8_lossy(&output.stderr)
-        );
-        gcode_stats_file(out).unwrap()
-    }
-
-    fn rel_diff(a: f64, b: f64) -> f64 {
-        (a - b).abs() / b.abs()
-    }
-
-    #[test]
-    fn prusa_slicer_totals_match_its_report() {
-        let Some(mesh) = shared_mesh("synthetic/mushroom.stl") else {
-            return;
-        };
-        if !slicer_available() {
-            return;
-        }
-        let dir = tempfile::tempdir().unwrap();
-        let abs = slice(&mesh, &dir.path().join("m.gcode"), &[]);
-        let rel = slice(
-            &mesh,
-            &dir.path().join("r.gcode"),
-            &["--use-relative-e-distances"],
-        );
-        eprintln!(
-            "mushroom: filament {:.2} mm (reported {:?}), support {:.2} mm, {:.2} cm³, \
-             relative-E {:.2} mm / {:.2} mm, time {:?} s",
-            abs.filament_mm,
-            abs.reported_filament_mm,
-            abs.support_mm,
-            abs.filament_cm3(),
-            rel.filament_mm,
-            rel.support_mm,
-            abs.time_s,
-        );
-        for s in [&abs, &rel] {
-            let reported = s
-                .reported_filament_mm
-                .expect("PrusaSlicer reports filament used");
-            assert!(rel_diff(s.filament_mm, reported) < 1e-3, "{s:?}");
-            assert!(s.support_mm > 0.0, "{s:?}");
-            assert_eq!(s.filament_diameter_mm, Some(1.75));
-            assert!(s.time_s.is_some_and(|t| t > 0.0));
-            let summed: f64 = s.by_role.iter().map(|(_, mm)| mm).sum();
-            assert!(rel_diff(summed, s.filament_mm) < 1e-9);
-        }
-        assert!(rel_diff(rel.filament_mm, abs.filament_mm) < 1e-3);
-        assert!(rel_diff(rel.support_mm, abs.support_mm) < 1e-3);
     }
 }

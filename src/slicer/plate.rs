@@ -154,28 +154,23 @@ pub fn arrange(pieces: &[&Mesh], bed: [f64; 2], gap: f64) -> Vec<Plate> {
 /// [`FaceOrigin`](crate::mesh::FaceOrigin). The merged mesh's bounding box lies within
 /// `plate.extent` when the plate came from [`arrange`] with the same pieces.
 ///
-/// # Panics
-///
-/// If a placement names a piece outside `pieces`, if an offset is not finite, or if the
-/// plate holds 2³² vertices or more.
-pub fn plate_mesh(pieces: &[&Mesh], plate: &Plate) -> Mesh {
-    let vertex_count: usize = plate
+/// `None` if the plate does not belong to these pieces: a placement names a piece
+/// outside `pieces`, an offset is not finite, or it holds 2³² vertices or more.
+pub fn plate_mesh(pieces: &[&Mesh], plate: &Plate) -> Option<Mesh> {
+    let placed: Option<Vec<&Mesh>> = plate
         .placements
         .iter()
-        .map(|p| pieces[p.piece].vertices().len())
-        .sum();
-    let face_count: usize = plate
-        .placements
-        .iter()
-        .map(|p| pieces[p.piece].face_count())
-        .sum();
+        .map(|p| pieces.get(p.piece).copied())
+        .collect();
+    let placed = placed?;
+    let vertex_count: usize = placed.iter().map(|m| m.vertices().len()).sum();
+    let face_count: usize = placed.iter().map(|m| m.face_count()).sum();
     // Checked once here, so no `index + base` below can wrap.
-    u32::try_from(vertex_count).expect("a plate holds fewer than 2^32 vertices");
+    u32::try_from(vertex_count).ok()?;
     let mut vertices = Vec::with_capacity(vertex_count);
     let mut faces = Vec::with_capacity(face_count);
     let mut origins = Vec::with_capacity(face_count);
-    for p in &plate.placements {
-        let m = pieces[p.piece];
+    for (p, m) in plate.placements.iter().zip(placed) {
         let base = vertices.len() as u32;
         vertices.extend(
             m.vertices()
@@ -185,8 +180,7 @@ pub fn plate_mesh(pieces: &[&Mesh], plate: &Plate) -> Mesh {
         faces.extend(m.faces().iter().map(|f| f.map(|i| i + base)));
         origins.extend_from_slice(m.origins());
     }
-    Mesh::with_origins(vertices, faces, origins)
-        .expect("placements have finite offsets, so placed vertices are finite")
+    Mesh::with_origins(vertices, faces, origins).ok()
 }
 
 /// `v` turned `quarter_turns` × 90° counter-clockwise about +Z.
@@ -372,7 +366,7 @@ mod tests {
             placements: vec![*p],
             extent: [[0.0; 2]; 2],
         };
-        let b = plate_mesh(pieces, &one).aabb().unwrap();
+        let b = plate_mesh(pieces, &one).unwrap().aabb().unwrap();
         [[b.min.x, b.min.y], [b.max.x, b.max.y]]
     }
 
@@ -550,7 +544,7 @@ mod tests {
         let plate = &plates[0];
         assert_eq!(plate.placements[1].quarter_turns, 1);
 
-        let merged = plate_mesh(&pieces, plate);
+        let merged = plate_mesh(&pieces, plate).unwrap();
         assert_eq!(merged.face_count(), 36);
         assert_eq!(merged.vertices().len(), 24);
         let volume: f64 = boxes.iter().map(Mesh::signed_volume).sum();

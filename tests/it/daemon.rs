@@ -659,7 +659,7 @@ fn a_failing_slicer_keeps_the_result_and_reports_sliced_failed() {
 }
 
 #[test]
-fn a_dropped_model_is_cut_sliced_and_printed_without_anyone_in_between() {
+fn a_dropped_model_is_cut_sliced_and_printed_plate_after_plate() {
     use crate::printer_sim::{Flavor, Sim, SimConfig, is_housekeeping};
     let Some(_) = crate::slicer::prusa_slicer() else {
         return;
@@ -669,59 +669,105 @@ fn a_dropped_model_is_cut_sliced_and_printed_without_anyone_in_between() {
     };
     let sim = Sim::start(SimConfig::new(Flavor::Marlin));
     let root = tempfile::tempdir().unwrap();
+    // A 60 mm printer: the mushroom fits, but its cap and stem need a bed each.
+    let config = QUICK.replace("[search]", "[search]\nbuild_volume_mm = [60.0, 60.0, 60.0]");
     let d = Daemon::start(
         root.path(),
         &format!(
-            "{QUICK}[slicer]\n[printer]\nport = {:?}\nok_timeout_seconds = 2.0\n\
-             confirm_bed_clear = false\nauto_print = true\n",
+            "{config}[slicer]\n[printer]\nport = {:?}\nok_timeout_seconds = 2.0\n\
+             confirm_bed_clear = true\nauto_print = true\n",
             sim.path().display().to_string()
         ),
     );
     drop_file(&d, &meshes.join("synthetic/mushroom.stl"), "mushroom.stl");
-    d.wait_for("the plate to be printed", Duration::from_secs(240), |d| {
-        d.status().is_some_and(|s| {
-            s["printer"]["done"]
-                .as_array()
-                .is_some_and(|a| !a.is_empty())
-        })
-    });
+    let printed = |n: usize| {
+        move |d: &Daemon| {
+            d.status().is_some_and(|s| {
+                s["printer"]["done"]
+                    .as_array()
+                    .is_some_and(|a| a.len() == n)
+            })
+        }
+    };
+    d.wait_for(
+        "the first plate to be printed",
+        Duration::from_secs(240),
+        printed(1),
+    );
     let status = d.status().unwrap();
     let done = &status["done"][0];
     assert_eq!(done["sliced"], "ok", "{done}");
     assert!(done["pieces"].as_u64().unwrap() >= 2, "{done}");
     assert_eq!(
         done["queued_for_printer"],
-        serde_json::json!(["mushroom-plate-1.gcode"])
+        serde_json::json!(["mushroom-plate-1.gcode", "mushroom-plate-2.gcode"])
     );
     assert!(
         done["support_saving_pct"].as_f64().unwrap() >= 90.0,
         "{done}"
     );
-    // The printer ran the plate's G-code as sliced: every command once, in order.
-    let plate = d
-        .dir("outbox")
-        .join("mushroom/gcode/mushroom-plate-1.gcode");
-    let text = std::fs::read_to_string(&plate).unwrap();
-    let mut expected: Vec<String> = text
-        .lines()
-        .filter_map(cleave::printer::gcode::clean)
-        .map(str::to_owned)
-        .collect();
-    expected.push("M400".to_owned());
-    let ran: Vec<String> = sim
-        .executed()
-        .into_iter()
-        .filter(|c| !is_housekeeping(c))
-        .collect();
+    // The second plate waits for the operator to clear the bed.
+    d.wait_for(
+        "the queue to wait for the bed",
+        Duration::from_secs(10),
+        |d| {
+            d.status().is_some_and(|s| {
+                s["printer"]["state"] == "waiting for the bed to be cleared"
+                    && s["printer"]["queued"] == serde_json::json!(["mushroom-plate-2.gcode"])
+            })
+        },
+    );
+    std::thread::sleep(Duration::from_millis(500));
+    // The printer ran each plate's G-code as sliced: every command once, in order.
+    let commands = |k: usize| {
+        let plate = d
+            .dir("outbox")
+            .join(format!("mushroom/gcode/mushroom-plate-{k}.gcode"));
+        let text = std::fs::read_to_string(&plate).unwrap();
+        let mut c: Vec<String> = text
+            .lines()
+            .filter_map(cleave::printer::gcode::clean)
+            .map(str::to_owned)
+            .collect();
+        c.push("M400".to_owned());
+        c
+    };
+    let ran = || -> Vec<String> {
+        sim.executed()
+            .into_iter()
+            .filter(|c| !is_housekeeping(c))
+            .collect()
+    };
+    let mut expected = commands(1);
+    assert!(
+        ran() == expected,
+        "the first plate ran as sliced, and only it"
+    );
+    let out = Command::new(env!("CARGO_BIN_EXE_cleave"))
+        .args(["queue", "continue", "--root"])
+        .arg(root.path())
+        .output()
+        .unwrap();
+    assert!(out.status.success());
+    d.wait_for(
+        "the second plate to be printed",
+        Duration::from_secs(120),
+        printed(2),
+    );
+    expected.extend(commands(2));
+    let ran = ran();
     assert_eq!(ran.len(), expected.len());
     assert!(
         ran == expected,
-        "the printer ran something else than the plate"
+        "the second plate ran as sliced, after the first"
     );
     assert_eq!(
-        status["printer"]["done"][0]["file"],
-        "mushroom-plate-1.gcode"
+        d.names("done"),
+        [
+            "mushroom-plate-1.gcode",
+            "mushroom-plate-2.gcode",
+            "mushroom.stl"
+        ]
     );
-    assert_eq!(d.names("done"), ["mushroom-plate-1.gcode", "mushroom.stl"]);
     assert!(d.names("print").is_empty() && d.names("failed").is_empty());
 }

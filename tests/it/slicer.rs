@@ -342,3 +342,116 @@ fn verify_asks_for_the_original_when_it_has_moved() {
     assert_eq!(out.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&out.stderr).contains("not a cleave result folder"));
 }
+
+#[test]
+fn relative_e_gives_the_same_totals_as_absolute_e() {
+    let Some(executable) = prusa_slicer() else {
+        return;
+    };
+    let Some(meshes) = shared_meshes() else {
+        return;
+    };
+    let mesh = meshes.join("synthetic/mushroom.stl");
+    let tmp = tempfile::tempdir().unwrap();
+    let slice = |extra: &[&str], name: &str| {
+        let mut arguments = cleave::slicer::default_arguments();
+        arguments.extend(extra.iter().map(|s| s.to_string()));
+        let slicer = Slicer {
+            executable: executable.clone(),
+            arguments,
+            ..Slicer::default()
+        };
+        let out = tmp.path().join(name);
+        let stats = slicer
+            .slice(&SliceJob {
+                input: &mesh,
+                output: &out,
+                support: true,
+                oversize_bed: None,
+            })
+            .unwrap();
+        (stats, std::fs::read_to_string(&out).unwrap())
+    };
+    let (abs, _) = slice(&[], "abs.gcode");
+    // A space inside an argument stays inside it: no shell splits it.
+    let (rel, text) = slice(
+        &["--use-relative-e-distances", "--layer-gcode", "G92 E0"],
+        "rel.gcode",
+    );
+    assert!(text.contains("\nM83"), "the slicer really wrote relative E");
+    let close = |a: f64, b: f64| (a - b).abs() <= 1e-3 * b.abs();
+    for s in [&abs, &rel] {
+        assert!(
+            close(s.filament_mm, s.reported_filament_mm.unwrap()),
+            "{s:?}"
+        );
+        assert!(
+            s.support_mm > 0.0 && s.time_s.is_some_and(|t| t > 0.0),
+            "{s:?}"
+        );
+        let summed: f64 = s.by_role.iter().map(|(_, mm)| mm).sum();
+        assert!(close(summed, s.filament_mm), "{s:?}");
+    }
+    assert!(close(rel.filament_mm, abs.filament_mm) && close(rel.support_mm, abs.support_mm));
+}
+
+#[test]
+fn a_profile_is_used_and_a_part_too_big_for_its_bed_is_named_or_measured_on_a_larger_one() {
+    let Some(executable) = prusa_slicer() else {
+        return;
+    };
+    let Some(meshes) = shared_meshes() else {
+        return;
+    };
+    let tmp = tempfile::tempdir().unwrap();
+    let profile = tmp.path().join("small.ini");
+    std::fs::write(
+        &profile,
+        "bed_shape = 0x0,50x0,50x50,0x50\nlayer_height = 0.3\nfilament_diameter = 2.85\n",
+    )
+    .unwrap();
+    let slicer = Slicer {
+        executable,
+        profile: Some(profile.clone()),
+        ..Slicer::default()
+    };
+    assert_eq!(
+        slicer.bed(),
+        [50.0, 50.0],
+        "plates are laid out on the profile's bed"
+    );
+    // The T-shape is 60 mm wide: PrusaSlicer aborts on a 50 mm bed.
+    let t = meshes.join("synthetic/t_shape.stl");
+    let out = tmp.path().join("t.gcode");
+    let job = |oversize_bed| SliceJob {
+        input: &t,
+        output: &out,
+        support: true,
+        oversize_bed,
+    };
+    match slicer.slice(&job(None)) {
+        Err(cleave::slicer::SliceError::Killed { signal: 6, reason }) => {
+            assert!(reason.contains("could not fit on the bed"), "{reason}")
+        }
+        other => panic!("{other:?}"),
+    }
+    assert_eq!(tree(tmp.path()), ["small.ini"], "nothing half-written");
+    // Measuring the uncut model widens the bed on the command line.
+    let s = slicer
+        .slice(&job(Some(glam::DVec3::new(80.0, 80.0, 80.0))))
+        .unwrap();
+    let text = std::fs::read_to_string(&out).unwrap();
+    assert!(
+        text.contains("; layer_height = 0.3"),
+        "the profile was loaded"
+    );
+    assert!(
+        text.contains("; bed_shape = 0x0,250x0,250x210,0x210"),
+        "widened to the printer's"
+    );
+    assert_eq!(s.filament_diameter_mm, Some(2.85));
+    assert!(
+        s.support_mm > 0.0,
+        "the T-shape upright needs support under its bar"
+    );
+}

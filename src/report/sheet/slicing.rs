@@ -71,7 +71,7 @@ fn saving_table(s: &Value) -> String {
     let time = |key: &str| {
         s.get(key)
             .and_then(Value::as_f64)
-            .map_or(DASH.into(), duration)
+            .map_or(DASH.into(), duration_text)
     };
     let mut out = String::from(
         "<table class=\"saving\">\n<thead><tr><th></th><th class=\"num\">Uncut, best pose, \
@@ -142,7 +142,7 @@ fn gcode_table(
         let time = row
             .get("time_s")
             .and_then(Value::as_f64)
-            .map_or(DASH.into(), duration);
+            .map_or(DASH.into(), duration_text);
         let extra = if support {
             let s = row
                 .get("support_cm3")
@@ -164,8 +164,8 @@ fn gcode_table(
     out
 }
 
-/// `2 h 05 min`, `12 min 05 s`.
-fn duration(seconds: f64) -> String {
+/// A print time as people read it: `2 h 05 min`, `12 min 05 s`.
+pub fn duration_text(seconds: f64) -> String {
     let s = seconds.max(0.0).round() as u64;
     let (h, m, sec) = (s / 3600, s / 60 % 60, s % 60);
     if h > 0 {
