@@ -179,6 +179,8 @@ async fn serve(config: Config) -> Result<(), DaemonError> {
     }
 
     let abandoned = running;
+    // Their slicers go now; the jobs are redone on the next start anyway.
+    crate::slicer::stop_all();
     info!(
         abandoned,
         "stopping; jobs still running are redone on the next start"

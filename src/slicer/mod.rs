@@ -24,6 +24,7 @@ use glam::DVec3;
 
 pub use gcode_stats::{GcodeStats, GcodeStatsError, gcode_stats, gcode_stats_file};
 pub use plate::{Placement, Plate, arrange, plate_mesh};
+pub use run::stop_all;
 
 /// The placeholders an argument may be.
 pub const PLACEHOLDERS: [&str; 4] = ["{input}", "{output}", "{config}", "{support}"];

@@ -89,6 +89,7 @@ fn run_capturing(
     let stdout = child.stdout.take().map(drain);
     let stderr = child.stderr.take().map(drain);
     let group = child.id();
+    let _running = Running::register(group);
     let stop = |child: &mut std::process::Child| {
         kill_group(group);
         let _ = child.kill();
@@ -119,6 +120,39 @@ fn run_capturing(
     output.push('\n');
     output.push_str(&collect(stderr));
     Ok((status, output))
+}
+
+/// The process groups of the slicers running now, for [`stop_all`].
+static RUNNING: std::sync::Mutex<Vec<u32>> = std::sync::Mutex::new(Vec::new());
+
+/// A running slicer's entry in [`RUNNING`], removed when the slice ends however it ends.
+struct Running(u32);
+
+impl Running {
+    fn register(group: u32) -> Running {
+        if let Ok(mut r) = RUNNING.lock() {
+            r.push(group);
+        }
+        Running(group)
+    }
+}
+
+impl Drop for Running {
+    fn drop(&mut self) {
+        if let Ok(mut r) = RUNNING.lock() {
+            r.retain(|&g| g != self.0);
+        }
+    }
+}
+
+/// Kills every slicer this process is running: a daemon that stops must not leave
+/// them working on folders it will redo on its next start.
+pub fn stop_all() {
+    if let Ok(r) = RUNNING.lock() {
+        for &group in r.iter() {
+            kill_group(group);
+        }
+    }
 }
 
 /// Kills every process left in the slicer's process group.

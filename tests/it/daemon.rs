@@ -134,6 +134,20 @@ impl Drop for Daemon {
     }
 }
 
+/// Tells the daemon's print queue the bed is clear, as an operator would.
+fn queue_continue(root: &Path) {
+    let out = Command::new(env!("CARGO_BIN_EXE_cleave"))
+        .args(["queue", "continue", "--root"])
+        .arg(root)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
 /// Copies `from` into the inbox the way a careful tool does: under a temporary name,
 /// then renamed.
 fn drop_file(d: &Daemon, from: &Path, name: &str) {
@@ -526,16 +540,7 @@ fn dropped_gcode_is_printed_in_turn_after_the_bed_is_cleared() {
         first,
         "nothing of the second before the bed is cleared"
     );
-    let out = Command::new(env!("CARGO_BIN_EXE_cleave"))
-        .args(["queue", "continue", "--root"])
-        .arg(root.path())
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    queue_continue(root.path());
     d.wait_for("the second print", Duration::from_secs(30), |d| {
         d.names("done").len() == 2
     });
@@ -743,12 +748,7 @@ fn a_dropped_model_is_cut_sliced_and_printed_plate_after_plate() {
         ran() == expected,
         "the first plate ran as sliced, and only it"
     );
-    let out = Command::new(env!("CARGO_BIN_EXE_cleave"))
-        .args(["queue", "continue", "--root"])
-        .arg(root.path())
-        .output()
-        .unwrap();
-    assert!(out.status.success());
+    queue_continue(root.path());
     d.wait_for(
         "the second plate to be printed",
         Duration::from_secs(120),

@@ -136,6 +136,19 @@ fn verify_shows_the_pieces_of_the_mushroom_need_no_support() {
     assert_eq!(r["slicing"]["support"]["saving_pct"], report["saving_pct"]);
     let html = std::fs::read_to_string(dir.join("assembly.html")).unwrap();
     assert!(html.contains("id=\"slicing\"") && html.contains("plate-<wbr>1.gcode"));
+    // The sheet with its slicing section loads cleanly in a real browser.
+    if let Some(browser) = crate::browser::chromium() {
+        let check = crate::browser::check_page(&browser, &dir.join("assembly.html"))
+            .unwrap_or_else(|e| panic!("{e}"));
+        assert!(check.is_clean(), "{check:?}");
+        let shots = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("target/tmp");
+        std::fs::create_dir_all(&shots).unwrap();
+        std::fs::write(
+            shots.join("sheet-sliced-mushroom.png"),
+            &check.screenshot_png,
+        )
+        .unwrap();
+    }
     assert!(
         !tree(&dir)
             .iter()
@@ -264,7 +277,12 @@ fn a_failing_slicer_leaves_the_result_whole_and_says_which_piece() {
             "exit code 1: bad.stl: Loading of a model file failed.",
         ),
         ("silent", format!("{help}exit 0"), "wrote no G-code"),
-        ("slow", format!("{help}{half}\nsleep 30"), "longer than 1 s"),
+        (
+            // Like PrusaSlicer, it writes `<output>.tmp` first; a child keeps running.
+            "slow",
+            format!("{help}{half}\nprintf x > \"$out.tmp\"\n(sleep 30) &\nsleep 30"),
+            "longer than 1 s",
+        ),
     ];
     for (name, body, expected) in cases {
         let script = fake_slicer(tmp.path(), name, &body);
