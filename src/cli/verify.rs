@@ -81,6 +81,8 @@ pub(crate) fn run(args: VerifyArgs) -> anyhow::Result<()> {
     }
     settings.plates &= !args.no_plates;
     settings.verify = true;
+    cleave::slicer::check_arguments(&settings.arguments, settings.profile.is_some())
+        .context("the slicer's arguments")?;
     let target = if args.path.is_dir() {
         from_result(&args, &config)?
     } else {
@@ -130,6 +132,12 @@ fn from_model(args: &VerifyArgs, config: &Config) -> anyhow::Result<Target> {
         .with_context(|| format!("cannot read {}", args.path.display()))?;
     let model = load_solid(&args.path)?;
     let name = model_name(&args.path);
+    // Before the search, not after it.
+    anyhow::ensure!(
+        args.force || !args.out.join(&name).exists(),
+        "{} already exists (pass --force to replace it)",
+        args.out.join(&name).display()
+    );
     let dc = config.decompose_config(&bytes);
     let d = decompose(&model.mesh, &dc, &mut |_| {})
         .with_context(|| args.path.display().to_string())?;
