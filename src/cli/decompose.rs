@@ -20,7 +20,7 @@ use super::{PrintArgs, load_solid, parse_vec3, print_json};
 
 /// The bundled sample, so `cleave decompose` works from any folder.
 const SAMPLE: &[u8] = include_bytes!("../../samples/bunny_10pct.stl");
-const SAMPLE_NAME: &str = "bunny_10pct.stl";
+pub(crate) const SAMPLE_NAME: &str = "bunny_10pct.stl";
 
 /// Settings shared by `decompose` and `apply`.
 #[derive(Args, Clone)]
@@ -143,7 +143,7 @@ pub(crate) struct ApplyArgs {
 }
 
 /// Loads the model or the bundled sample; returns it with its file name.
-fn load(model: Option<&Path>) -> anyhow::Result<(Mesh, PathBuf)> {
+pub(crate) fn load(model: Option<&Path>) -> anyhow::Result<(Mesh, PathBuf)> {
     match model {
         Some(path) => Ok((load_solid(path)?.mesh, path.to_path_buf())),
         None => {

@@ -15,7 +15,7 @@ use cleave::slicing::{Original, Sliced, slice_result};
 use glam::DVec3;
 use serde_json::{Value, json};
 
-use super::decompose::model_name;
+use super::decompose::{SAMPLE_NAME, load, model_name};
 use super::{load_solid, print_json};
 
 /// Arguments of `cleave verify`.
@@ -177,10 +177,13 @@ fn from_result(args: &VerifyArgs, config: &Config) -> anyhow::Result<Target> {
     let in_done = record["source"]["file"]
         .as_str()
         .and_then(|file| Some(dir.parent()?.parent()?.join("done").join(file)));
+    let bundled = recorded.is_none() && record["source"]["file"] == SAMPLE_NAME;
     let original = match (&args.original, &recorded, &in_done) {
-        (Some(path), _, _) => path.clone(),
-        (None, Some(path), _) if path.is_file() => path.clone(),
-        (None, _, Some(path)) if path.is_file() => path.clone(),
+        (Some(path), _, _) => load_solid(path)?.mesh,
+        (None, Some(path), _) if path.is_file() => load_solid(path)?.mesh,
+        (None, _, Some(path)) if path.is_file() => load_solid(path)?.mesh,
+        // `cleave decompose` without a model cut the bundled sample.
+        (None, _, _) if bundled => load(None)?.0,
         (None, _, _) => anyhow::bail!(
             "cannot find the original model{}; pass it with --original FILE",
             recorded
@@ -209,7 +212,7 @@ fn from_result(args: &VerifyArgs, config: &Config) -> anyhow::Result<Target> {
         .map(|f| model_name(Path::new(f)))
         .unwrap_or_else(|| model_name(&dir));
     Ok(Target {
-        original: load_solid(&original)?.mesh,
+        original,
         pose: PoseOptions::default()
             .with_overhang(overhang)
             .with_build_volume(build_volume.map(DVec3::from)),

@@ -113,7 +113,8 @@ pub fn assembly_json(
         "source": {
             "file": source_file.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default(),
             // Where it was when cut, so `cleave verify` can find it again.
-            "path": std::path::absolute(source_file).map(|p| p.to_string_lossy().into_owned()).ok(),
+            // (None for a model that was never a file, such as the bundled sample.)
+            "path": source_file.is_file().then(|| std::path::absolute(source_file).ok()).flatten().map(|p| p.to_string_lossy().into_owned()),
             "triangles": d.source.triangles,
             "volume_mm3": r(d.source.volume_mm3, 4),
             "overhang_mm2": {

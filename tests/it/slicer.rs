@@ -473,3 +473,31 @@ fn a_profile_is_used_and_a_part_too_big_for_its_bed_is_named_or_measured_on_a_la
         "the T-shape upright needs support under its bar"
     );
 }
+
+#[test]
+fn verify_finds_the_bundled_sample_that_decompose_cut() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("out");
+    ok(&cleave(&[
+        "decompose",
+        "--out",
+        out.to_str().unwrap(),
+        "--generations",
+        "5",
+    ]));
+    let r = record(&out.join("bunny_10pct"));
+    assert!(
+        r["source"]["path"].is_null(),
+        "the sample was never a file: {}",
+        r["source"]
+    );
+    // The original is found (the sample), so what fails is only the missing slicer.
+    let failed = cleave(&[
+        "verify",
+        out.join("bunny_10pct").to_str().unwrap(),
+        "--slicer",
+        "/nonexistent/prusa-slicer",
+    ]);
+    let err = String::from_utf8_lossy(&failed.stderr);
+    assert!(err.contains("is not installed"), "{err}");
+}
