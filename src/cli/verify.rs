@@ -8,9 +8,7 @@ use clap::Args;
 use cleave::daemon::config::Config;
 use cleave::decompose::decompose;
 use cleave::printability::{OverhangOptions, PoseOptions};
-use cleave::report::{
-    duration_text, read_record, record_slicing, slicing_failed_json, slicing_json, write_result,
-};
+use cleave::report::{duration_text, read_record, record_slicing, slicing_json, write_result};
 use cleave::slicing::{Original, Sliced, slice_result};
 use glam::DVec3;
 use serde_json::{Value, json};
@@ -100,24 +98,23 @@ pub(crate) fn run(args: VerifyArgs) -> anyhow::Result<()> {
         &slicer,
         &settings.options(),
     );
-    let sliced = match sliced {
-        Ok(s) => s,
-        Err(e) => {
-            // The result stays whole. G-code from an earlier slicing stays too, and so
-            // does the record of it; without any, the record says why there is none.
-            let earlier = read_record(&target.dir).is_ok_and(|r| r["slicing"]["status"] == "ok")
-                && target.dir.join(cleave::slicing::GCODE_DIR).is_dir();
-            if earlier {
-                anyhow::bail!(
-                    "{}: {e} (the G-code sliced before is kept)",
-                    target.dir.display()
-                );
-            }
-            let _ = record_slicing(&target.dir, slicing_failed_json(&e.to_string()));
-            anyhow::bail!("{}: {e}", target.dir.display());
-        }
+    // The result stays whole; its record says how slicing went, unless it failed
+    // where G-code from an earlier slicing is still there, which stays with its record.
+    let reason = sliced.as_ref().err().map(ToString::to_string);
+    let recorded = record_slicing(
+        &target.dir,
+        sliced
+            .as_ref()
+            .map_err(|_| reason.as_deref().unwrap_or_default()),
+    );
+    let sliced = match (sliced, recorded?) {
+        (Ok(s), _) => s,
+        (Err(e), true) => anyhow::bail!("{}: {e}", target.dir.display()),
+        (Err(e), false) => anyhow::bail!(
+            "{}: {e} (the G-code sliced before is kept)",
+            target.dir.display()
+        ),
     };
-    record_slicing(&target.dir, slicing_json(&sliced))?;
     if args.json {
         print_json(&report_json(&target, &sliced))
     } else {

@@ -106,9 +106,6 @@ pub enum Slicing {
     Off,
     /// Every piece (and plate) has its G-code.
     Sliced {
-        /// The G-code of the plates (or of the pieces, without plates), relative to
-        /// the result folder, in print order.
-        prints: Vec<String>,
         /// The support saved, when verified.
         saving: Option<crate::slicing::SupportSaving>,
     },
@@ -288,7 +285,7 @@ fn slice(
     config: &Config,
     settings: &super::config::SlicerSettings,
 ) -> Result<Slicing, String> {
-    use crate::report::{piece_file, record_slicing, slicing_failed_json, slicing_json};
+    use crate::report::{piece_file, record_slicing};
     use crate::slicing::{Original, slice_result};
     let files: Vec<String> = (0..d.pieces.len()).map(|i| piece_file(model, i)).collect();
     let original = Original {
@@ -296,30 +293,23 @@ fn slice(
         pose: &decompose_config.objective.pose,
     };
     let slicer = settings.slicer(config.search.build_volume_mm);
-    let (slicing, record) = match slice_result(
+    let outcome = slice_result(
         dir,
         model,
         &files,
         Some(original),
         &slicer,
         &settings.options(),
-    ) {
-        Ok(sliced) => {
-            let record = slicing_json(&sliced);
-            let prints = prints_of(&record);
-            let saving = sliced.saving();
-            (Slicing::Sliced { prints, saving }, record)
-        }
-        Err(e) => {
-            let reason = e.to_string();
-            (
-                Slicing::Failed(reason.clone()),
-                slicing_failed_json(&reason),
-            )
-        }
-    };
-    record_slicing(dir, record).map_err(|e| format!("cannot write the result: {e}"))?;
-    Ok(slicing)
+    )
+    .map_err(|e| e.to_string());
+    record_slicing(dir, outcome.as_ref().map_err(String::as_str))
+        .map_err(|e| format!("cannot write the result: {e}"))?;
+    Ok(match outcome {
+        Ok(sliced) => Slicing::Sliced {
+            saving: sliced.saving(),
+        },
+        Err(reason) => Slicing::Failed(reason),
+    })
 }
 
 /// Whether sliced plates go to the printer on their own.
@@ -375,12 +365,11 @@ fn queue_prints(folders: &Folders, job: &Job) -> Result<Vec<Job>, FolderError> {
                 std::fs::remove_dir_all(&dir).map_err(at(&dir))?;
             }
             std::fs::create_dir(&dir).map_err(at(&dir))?;
-            // Under a hidden name until complete: recovery takes a folder without a
-            // visible file for an empty one.
-            let partial = dir.join(format!(".{name}.partial"));
-            std::fs::copy(&from, &partial)
-                .and_then(|_| std::fs::rename(&partial, dir.join(&name)))
-                .map_err(at(&from))?;
+            // Atomically: recovery takes a folder without a visible file for an empty one.
+            crate::atomic::write_with(&dir.join(&name), |f| {
+                std::io::copy(&mut std::fs::File::open(&from)?, f).map(|_| ())
+            })
+            .map_err(at(&from))?;
         }
         queued.push(Job { id, dir, name });
     }

@@ -11,7 +11,7 @@ mod steps;
 
 use std::path::{Path, PathBuf};
 
-pub use json::{assembly_json, slicing_failed_json, slicing_json};
+pub use json::{assembly_json, slicing_json};
 pub use pictures::{
     PICTURE_SIZE, PictureOptions, Pictures, colour_hex, piece_colour, render_pictures,
 };
@@ -20,6 +20,7 @@ pub use steps::{Step, assembly_steps};
 
 use crate::decompose::{DecomposeConfig, Decomposition};
 use crate::mesh::write_stl;
+use crate::slicing::Sliced;
 
 /// Why a result could not be written.
 #[derive(Debug, thiserror::Error)]
@@ -148,16 +149,30 @@ pub fn read_record(dir: &Path) -> Result<serde_json::Value, ReportError> {
     })
 }
 
-/// Adds (or replaces) the `slicing` section of the result in `dir`, and draws the sheet
-/// again from the new record. Each file is replaced whole (the record first).
-pub fn record_slicing(dir: &Path, slicing: serde_json::Value) -> Result<(), ReportError> {
+/// Records in the result in `dir` how slicing it went, and draws the sheet again from
+/// the new record; each file is replaced whole (the record first).
+///
+/// A failure where an earlier slicing succeeded and its `gcode/` is still there leaves
+/// that record as it is, since it still describes the G-code: returns `false` then.
+pub fn record_slicing(dir: &Path, outcome: Result<&Sliced, &str>) -> Result<bool, ReportError> {
     let mut json = read_record(dir)?;
+    let slicing = match outcome {
+        Ok(sliced) => slicing_json(sliced),
+        Err(_)
+            if json["slicing"]["status"] == "ok"
+                && dir.join(crate::slicing::GCODE_DIR).is_dir() =>
+        {
+            return Ok(false);
+        }
+        Err(reason) => json::slicing_failed_json(reason),
+    };
     if let Some(o) = json.as_object_mut() {
         o.insert("slicing".to_owned(), slicing);
     }
     let text = serde_json::to_string_pretty(&json).unwrap_or_default() + "\n";
     replace_file(&dir.join("assembly.json"), text.as_bytes())?;
-    replace_file(&dir.join("assembly.html"), assembly_html(&json).as_bytes())
+    replace_file(&dir.join("assembly.html"), assembly_html(&json).as_bytes())?;
+    Ok(true)
 }
 
 fn replace_file(path: &Path, bytes: &[u8]) -> Result<(), ReportError> {
