@@ -131,6 +131,49 @@ pub enum DecomposeError {
     },
 }
 
+/// The constraint the closest decomposition breaks, when none keeps them all.
+#[derive(Clone, Copy, Debug, PartialEq, thiserror::Error)]
+pub enum Infeasible {
+    /// A piece does not fit the build volume in its print pose.
+    #[error(
+        "the pieces do not fit the printer: piece {piece} is {} mm in its print pose, \
+         the build volume {} mm; allow more cuts (max_cuts) or give the printer's real \
+         build volume (build_volume_mm)",
+        dims(*size_mm),
+        dims(*build_volume_mm)
+    )]
+    TooBig {
+        /// The largest piece (from 1).
+        piece: usize,
+        /// Its size in its print pose (mm).
+        size_mm: [f64; 3],
+        /// The printer's (mm).
+        build_volume_mm: [f64; 3],
+    },
+    /// A piece is smaller than the smallest piece allowed.
+    #[error(
+        "piece {piece} is {:.1} % of the model, less than the smallest piece allowed \
+         ({:.1} %, min_piece_fraction)",
+        100.0 * share,
+        100.0 * min_share
+    )]
+    TooSmall {
+        /// The smallest piece (from 1).
+        piece: usize,
+        /// Its share of the model's volume.
+        share: f64,
+        /// The least share allowed.
+        min_share: f64,
+    },
+    /// Neither of the above, yet a piece broke a constraint (it has no stable pose).
+    #[error("no decomposition keeps every constraint (a piece has no stable print pose)")]
+    Other,
+}
+
+fn dims(v: [f64; 3]) -> String {
+    v.map(|x| format!("{x:.1}")).join(" × ")
+}
+
 /// Decomposes a closed, outward mesh (see [`crate::mesh::into_solid`]).
 pub fn decompose(
     model: &Mesh,
@@ -139,49 +182,56 @@ pub fn decompose(
 ) -> Result<Decomposition, DecomposeError> {
     let start = Instant::now();
     let (objective, source) = prepare(model, config)?;
-    let Outcome { front, evaluations } = search(&objective, &config.search, progress);
+    let Outcome {
+        mut front,
+        evaluations,
+    } = search(&objective, &config.search, progress);
+    if front.is_empty() {
+        // The uncut model is always a candidate, so the front always has a solution.
+        front.push(Solution {
+            genome: Vec::new(),
+            fitness: objective.evaluate(&[]),
+        });
+    }
     let tolerance = config.overhang_tolerance * source.overhang_best_pose_mm2;
-    let chosen = choose(&front, tolerance).cloned().unwrap_or(Solution {
-        genome: Vec::new(),
-        fitness: objective.evaluate(&[]),
-    });
-    let chosen_index = front.iter().position(|s| *s == chosen).unwrap_or(0);
-    let mut picked = (
-        realise(model, &chosen.genome, &config.objective, source)?,
-        chosen,
-        chosen_index,
-    );
-    if !picked.0.feasible {
+    let chosen_index = choose(&front, tolerance)
+        .and_then(|c| front.iter().position(|s| s == c))
+        .unwrap_or(0);
+    let mut picked = (chosen_index, realise(model, &front[chosen_index].genome, config, source)?);
+    if !picked.1.feasible {
         // Cut from the full mesh the choice breaks a constraint the search mesh kept
         // (a piece a hair too big): take the least overhang that holds on the full mesh.
-        let mut others: Vec<(usize, &Solution)> = front
-            .iter()
-            .enumerate()
-            .filter(|(i, _)| *i != chosen_index)
-            .collect();
-        others.sort_by(|a, b| {
-            a.1.fitness
+        let mut others: Vec<usize> = (0..front.len()).filter(|&i| i != chosen_index).collect();
+        others.sort_by(|&a, &b| {
+            front[a]
+                .fitness
                 .overhang_mm2
-                .total_cmp(&b.1.fitness.overhang_mm2)
+                .total_cmp(&front[b].fitness.overhang_mm2)
         });
-        for (index, other) in others {
-            let alt = realise(model, &other.genome, &config.objective, source)?;
+        for index in others {
+            let alt = realise(model, &front[index].genome, config, source)?;
             if alt.feasible {
-                picked = (alt, other.clone(), index);
+                picked = (index, alt);
                 break;
             }
         }
     }
-    let (mut d, solution, index) = picked;
-    d.chosen = solution;
-    d.chosen_index = index;
-    d.front = front;
-    d.evaluations = evaluations;
+    let (chosen_index, mut cut) = picked;
     if config.label_pieces {
-        number_pieces(&mut d, config);
+        number_pieces(&mut cut.pieces, config);
     }
-    d.wall_s = start.elapsed().as_secs_f64();
-    Ok(d)
+    Ok(Decomposition {
+        source,
+        cuts: cut.cuts,
+        chosen: front[chosen_index].clone(),
+        chosen_index,
+        overhang_mm2: cut.pieces.iter().map(|p| p.overhang_mm2).sum(),
+        pieces: cut.pieces,
+        feasible: cut.feasible,
+        front,
+        evaluations,
+        wall_s: start.elapsed().as_secs_f64(),
+    })
 }
 
 /// Applies a given genome (no search) and produces the pieces exactly as [`decompose`].
@@ -192,19 +242,76 @@ pub fn apply_genome(
 ) -> Result<Decomposition, DecomposeError> {
     let start = Instant::now();
     let (objective, source) = prepare(model, config)?;
-    let fitness = objective.evaluate(genome);
-    let mut d = realise(model, genome, &config.objective, source)?;
-    d.chosen = Solution {
+    let chosen = Solution {
         genome: genome.clone(),
-        fitness,
+        fitness: objective.evaluate(genome),
     };
-    d.front = vec![d.chosen.clone()];
-    d.evaluations = 1;
+    let mut cut = realise(model, genome, config, source)?;
     if config.label_pieces {
-        number_pieces(&mut d, config);
+        number_pieces(&mut cut.pieces, config);
     }
-    d.wall_s = start.elapsed().as_secs_f64();
-    Ok(d)
+    Ok(Decomposition {
+        source,
+        cuts: cut.cuts,
+        front: vec![chosen.clone()],
+        chosen,
+        chosen_index: 0,
+        overhang_mm2: cut.pieces.iter().map(|p| p.overhang_mm2).sum(),
+        pieces: cut.pieces,
+        feasible: cut.feasible,
+        evaluations: 1,
+        wall_s: start.elapsed().as_secs_f64(),
+    })
+}
+
+impl Decomposition {
+    /// The constraint it breaks, when it is not feasible: the largest piece against the
+    /// build volume, else the smallest against the least piece allowed.
+    pub fn infeasible(&self, config: &DecomposeConfig) -> Option<Infeasible> {
+        if self.feasible {
+            return None;
+        }
+        let size = |p: &Piece| p.placed.aabb().map_or(DVec3::ZERO, |b| b.size());
+        if let Some(build) = config.objective.pose.build_volume {
+            // In its pose a piece may still turn about the vertical to fit the bed.
+            let fits = |s: DVec3| {
+                let (lo, hi) = (s.x.min(s.y), s.x.max(s.y));
+                let (blo, bhi) = (build.x.min(build.y), build.x.max(build.y));
+                s.z <= build.z && (lo <= blo && hi <= bhi || (lo * lo + hi * hi).sqrt() <= bhi)
+            };
+            let largest = (0..self.pieces.len())
+                .filter(|&i| !fits(size(&self.pieces[i])))
+                .max_by(|&a, &b| {
+                    let v = |i: usize| size(&self.pieces[i]).element_product();
+                    v(a).total_cmp(&v(b))
+                });
+            if let Some(i) = largest {
+                return Some(Infeasible::TooBig {
+                    piece: i + 1,
+                    size_mm: size(&self.pieces[i]).to_array(),
+                    build_volume_mm: build.to_array(),
+                });
+            }
+        }
+        let min_share = config.objective.min_piece_fraction;
+        let total = self.source.volume_mm3;
+        let smallest = (0..self.pieces.len()).min_by(|&a, &b| {
+            self.pieces[a]
+                .volume_mm3
+                .total_cmp(&self.pieces[b].volume_mm3)
+        });
+        if let Some(i) = smallest {
+            let share = self.pieces[i].volume_mm3 / total;
+            if total > 0.0 && share < min_share {
+                return Some(Infeasible::TooSmall {
+                    piece: i + 1,
+                    share,
+                    min_share,
+                });
+            }
+        }
+        Some(Infeasible::Other)
+    }
 }
 
 /// The search's objective and the facts about the model.
@@ -250,15 +357,24 @@ fn prepare(
     ))
 }
 
+/// A genome applied to the full mesh: its effective cuts and its pieces, posed and
+/// placed.
+struct Cut {
+    cuts: Vec<Plane>,
+    pieces: Vec<Piece>,
+    feasible: bool,
+}
+
 /// Cuts the full mesh by `genome` and poses and places every piece.
 fn realise(
     model: &Mesh,
     genome: &CutGenome,
-    config: &ObjectiveConfig,
+    config: &DecomposeConfig,
     source: SourceFacts,
-) -> Result<Decomposition, DecomposeError> {
+) -> Result<Cut, DecomposeError> {
     let frame = frame_of(model);
-    let full = Objective::new(model.clone(), frame, source.volume_mm3, *config);
+    let objective = &config.objective;
+    let full = Objective::new(model.clone(), frame, source.volume_mm3, *objective);
     let scored = full.score(genome);
     if scored.pieces.is_empty() {
         // Applying failed on the full mesh (the score says so); report it as an error.
@@ -279,7 +395,6 @@ fn realise(
         &cut_number,
     );
     let mut pieces = Vec::with_capacity(scored.pieces.len());
-    let mut total = 0.0;
     for (i, mut p) in scored.pieces.into_iter().enumerate() {
         // From here on a cap's id is its cut's index in `cuts`.
         p.mesh.map_origins(|o| match o {
@@ -290,15 +405,14 @@ fn realise(
         });
         let pose: Pose = match p.pose {
             Some(pose) => pose,
-            None => best_pose(&p.mesh, &config.pose)
+            None => best_pose(&p.mesh, &objective.pose)
                 .map_err(|source| DecomposeError::PiecePose { piece: i, source })?,
         };
         let (rotation, translation) = place_on_bed(&p.mesh, &pose);
         let mut placed = p.mesh;
         placed.transform(rotation, translation);
-        total += pose.overhang_mm2;
         pieces.push(Piece {
-            rests_on: resting_cut(&placed, config.pose.overhang.bed_tolerance_mm),
+            rests_on: resting_cut(&placed, objective.pose.overhang.bed_tolerance_mm),
             placed,
             to_model: inverse_rigid(rotation, translation),
             volume_mm3: p.volume_mm3,
@@ -309,20 +423,10 @@ fn realise(
             label_note: None,
         });
     }
-    Ok(Decomposition {
-        source,
+    Ok(Cut {
         cuts,
-        chosen: Solution {
-            genome: genome.clone(),
-            fitness: scored.fitness,
-        },
-        chosen_index: 0,
         pieces,
-        overhang_mm2: total,
         feasible: scored.fitness.is_feasible(),
-        front: Vec::new(),
-        evaluations: 0,
-        wall_s: 0.0,
     })
 }
 
@@ -355,10 +459,10 @@ fn resting_cut(placed: &Mesh, bed_tolerance_mm: f64) -> Option<usize> {
 
 /// Engraves every piece's number into one of its cut faces and recounts what the
 /// recesses change: volume, and overhang (a recess roof or a bridged bed recess).
-fn number_pieces(d: &mut Decomposition, config: &DecomposeConfig) {
+fn number_pieces(pieces: &mut [Piece], config: &DecomposeConfig) {
     use rayon::prelude::*;
     let overhang = config.objective.pose.overhang;
-    d.pieces.par_iter_mut().enumerate().for_each(|(i, piece)| {
+    pieces.par_iter_mut().enumerate().for_each(|(i, piece)| {
         match engrave_label(
             &piece.placed,
             &(i + 1).to_string(),
@@ -374,7 +478,6 @@ fn number_pieces(d: &mut Decomposition, config: &DecomposeConfig) {
             Err(why) => piece.label_note = Some(why.to_string()),
         }
     });
-    d.overhang_mm2 = d.pieces.iter().map(|p| p.overhang_mm2).sum();
 }
 
 /// The box genes are decoded in: the full model's (a point at the origin for an empty

@@ -113,6 +113,16 @@ pub struct SupportSaving {
 }
 
 impl Sliced {
+    /// The G-code to print the result, relative to it, in order: its plates, or each
+    /// piece when there are no plates.
+    pub fn prints(&self) -> Vec<String> {
+        if self.plates.is_empty() {
+            self.pieces.iter().map(|p| p.file.clone()).collect()
+        } else {
+            self.plates.iter().map(|p| p.file.clone()).collect()
+        }
+    }
+
     /// The saving, when the original and the pieces with support were sliced.
     pub fn saving(&self) -> Option<SupportSaving> {
         let original = self.original.as_ref()?;
@@ -192,6 +202,13 @@ pub enum SlicingError {
         /// Why.
         source: std::io::Error,
     },
+}
+
+impl SlicingError {
+    /// Whether it failed because the disk (or quota) is full.
+    pub fn is_out_of_space(&self) -> bool {
+        matches!(self, SlicingError::Io { source, .. } if crate::pipeline::is_out_of_space(source))
+    }
 }
 
 fn io(path: &Path) -> impl FnOnce(std::io::Error) -> SlicingError + '_ {

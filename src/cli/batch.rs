@@ -1,11 +1,11 @@
 //! `cleave decompose` on several models: finds the inputs, names their result folders,
 //! runs them one after another (or a few at once) and reports each as it finishes.
 //!
-//! Knows nothing of the search: each model goes through [`decompose`] and
-//! [`write_result`] as a single model does. One model failing never stops the others.
+//! Knows nothing of the search: each model goes through the pipeline as a single model
+//! does. One model failing never stops the others.
 
 use std::collections::HashSet;
-use std::io::{IsTerminal, Write};
+use std::io::Write;
 use std::num::NonZeroUsize;
 use std::panic::{AssertUnwindSafe, catch_unwind};
 use std::path::{Path, PathBuf};
@@ -15,13 +15,12 @@ use std::sync::mpsc;
 use std::time::Instant;
 
 use anyhow::Context;
-use cleave::decompose::{DecomposeConfig, decompose};
-use cleave::mesh::{into_solid, read_stl};
-use cleave::report::{ReportError, write_result};
-use cleave::search::Progress;
+use cleave::decompose::DecomposeConfig;
+use cleave::names::result_name_of;
+use cleave::pipeline::{self, PipelineError, Request, Source};
 use serde_json::json;
 
-use super::decompose::model_name;
+use super::progress::Reporter;
 use super::round;
 
 /// One model of a batch and the name of its result folder (`out/<name>/`).
@@ -87,7 +86,7 @@ fn is_model_name(name: &str) -> bool {
 /// model's folder is the same on every run with the same inputs (and a rerun finds its
 /// earlier results rather than writing `-3`).
 fn name_inputs(paths: Vec<PathBuf>) -> Vec<Input> {
-    let stems: Vec<String> = paths.iter().map(|p| model_name(p)).collect();
+    let stems: Vec<String> = paths.iter().map(|p| result_name_of(p)).collect();
     let own: HashSet<String> = stems.iter().map(|s| s.to_lowercase()).collect();
     let mut used = HashSet::new();
     paths
@@ -127,13 +126,12 @@ struct Done {
     pieces: usize,
     overhang_before_mm2: f64,
     overhang_after_mm2: f64,
-    feasible: bool,
     wall_s: f64,
 }
 
 /// What a worker tells the reporting thread.
 enum Event {
-    Progress(usize, Progress),
+    Progress(usize, pipeline::Event),
     Finished(usize, Result<Done, String>),
 }
 
@@ -146,7 +144,6 @@ enum Event {
 /// prints, so lines never interleave.
 pub(crate) fn run(inputs: &[Input], config: &DecomposeConfig, opts: &BatchOptions) -> ExitCode {
     let start = Instant::now();
-    let show = std::io::stderr().is_terminal() && !opts.json;
     let next = AtomicUsize::new(0);
     let (tx, rx) = mpsc::channel();
     let mut failed = 0;
@@ -158,10 +155,8 @@ pub(crate) fn run(inputs: &[Input], config: &DecomposeConfig, opts: &BatchOption
                 loop {
                     let i = next.fetch_add(1, Ordering::Relaxed);
                     let Some(input) = inputs.get(i) else { break };
-                    let mut progress = |p| {
-                        if show {
-                            let _ = tx.send(Event::Progress(i, p));
-                        }
+                    let mut progress = |e| {
+                        let _ = tx.send(Event::Progress(i, e));
                     };
                     // A bug met by one model must not take the others' results with it.
                     let outcome = catch_unwind(AssertUnwindSafe(|| {
@@ -175,26 +170,16 @@ pub(crate) fn run(inputs: &[Input], config: &DecomposeConfig, opts: &BatchOption
             });
         }
         drop(tx);
-        let mut status_line = false;
+        let mut reporters: Vec<Reporter> = inputs
+            .iter()
+            .map(|input| Reporter::new(input.path.display().to_string(), opts.json))
+            .collect();
         for event in rx {
             match event {
-                Event::Progress(i, p) => {
-                    let best = p
-                        .best_overhang_mm2
-                        .map_or("-".into(), |b| format!("{b:.1} mm²"));
-                    eprint!(
-                        "\r\x1b[K{}: generation {}/{}  evaluations {}  best overhang {best}",
-                        inputs[i].path.display(),
-                        p.generation,
-                        p.planned,
-                        p.evaluations
-                    );
-                    let _ = std::io::stderr().flush();
-                    status_line = true;
-                }
+                Event::Progress(i, e) => reporters[i].event(e),
                 Event::Finished(i, outcome) => {
-                    if std::mem::take(&mut status_line) {
-                        eprint!("\r\x1b[K");
+                    for r in &mut reporters {
+                        r.clear();
                     }
                     failed += usize::from(outcome.is_err());
                     let line = if opts.json {
@@ -232,32 +217,37 @@ fn say(line: &str) {
     let _ = writeln!(std::io::stdout().lock(), "{line}");
 }
 
-/// Loads, searches and writes one model; the error is one line without the path (the
+/// Runs one model through the pipeline; the error is one line without the path (the
 /// report line names the model).
 fn run_one(
     input: &Input,
     config: &DecomposeConfig,
     opts: &BatchOptions,
-    progress: &mut dyn FnMut(Progress),
+    events: &mut dyn FnMut(pipeline::Event),
 ) -> Result<Done, String> {
     let start = Instant::now();
-    // Checked before the search so a rerun without --force fails at once.
-    let target = opts.out.join(&input.name);
-    if target.exists() && !opts.force {
-        return Err(ReportError::Exists(target).to_string());
-    }
-    let file = read_stl(&input.path).map_err(|e| e.kind.to_string())?;
-    let mesh = into_solid(file.mesh).map_err(|e| e.to_string())?;
-    let d = decompose(&mesh, config, progress).map_err(|e| e.to_string())?;
-    let dir = write_result(&opts.out, &input.name, &input.path, &d, config, opts.force)
-        .map_err(|e| e.to_string())?;
+    let request = Request {
+        source: Source::File(&input.path),
+        out: &opts.out,
+        name: &input.name,
+        configure: &|_| *config,
+        slicing: None,
+        replace: opts.force,
+        max_input_bytes: cleave::input::DEFAULT_MAX_INPUT_BYTES,
+    };
+    let p = pipeline::run(&request, events).map_err(|e| match e {
+        PipelineError::Infeasible { dir, reason } => {
+            format!("{reason} (the attempted result is in {})", dir.display())
+        }
+        e => e.to_string(),
+    })?;
+    let d = &p.decomposition;
     Ok(Done {
-        dir,
+        dir: p.dir,
         cuts: d.cuts.len(),
         pieces: d.pieces.len(),
         overhang_before_mm2: d.source.overhang_best_pose_mm2,
         overhang_after_mm2: d.overhang_mm2,
-        feasible: d.feasible,
         wall_s: start.elapsed().as_secs_f64(),
     })
 }
@@ -265,7 +255,7 @@ fn run_one(
 fn text_line(path: &Path, outcome: &Result<Done, String>) -> String {
     match outcome {
         Ok(d) => format!(
-            "ok  {} → {}  ({} cut{}, {} piece{}, overhang {:.0} → {:.0} mm²{}, {:.1} s)",
+            "ok  {} → {}  ({} cut{}, {} piece{}, overhang {:.0} → {:.0} mm², {:.1} s)",
             path.display(),
             d.dir.display(),
             d.cuts,
@@ -274,7 +264,6 @@ fn text_line(path: &Path, outcome: &Result<Done, String>) -> String {
             plural(d.pieces),
             d.overhang_before_mm2,
             d.overhang_after_mm2,
-            if d.feasible { "" } else { ", infeasible" },
             d.wall_s
         ),
         Err(reason) => format!("FAIL {}: {}", path.display(), one_line(reason)),
@@ -292,7 +281,7 @@ fn json_line(path: &Path, outcome: &Result<Done, String>) -> String {
             "pieces": d.pieces,
             "overhang_before_mm2": round(d.overhang_before_mm2, 1),
             "overhang_after_mm2": round(d.overhang_after_mm2, 1),
-            "feasible": d.feasible,
+            "feasible": true,
             "wall_s": round(d.wall_s, 2),
         }),
         Err(reason) => json!({"model": model, "ok": false, "error": one_line(reason)}),

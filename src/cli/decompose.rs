@@ -1,21 +1,24 @@
 //! `cleave decompose` and `cleave apply`: find cuts (or take given ones) and write
 //! print-ready pieces.
 
-use std::io::{IsTerminal, Write};
 use std::num::NonZeroUsize;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use anyhow::Context;
 use clap::Args;
-use cleave::decompose::{DecomposeConfig, Decomposition, apply_genome, decompose};
-use cleave::mesh::{Mesh, into_solid, parse_stl};
+use cleave::decompose::{DecomposeConfig, Decomposition, apply_genome};
+use cleave::input::parse_model;
+use cleave::mesh::Mesh;
+use cleave::names::result_name_of;
+use cleave::pipeline::{self, PipelineError, Request, Source};
 use cleave::report::{assembly_json, write_result};
-use cleave::search::{CutGenome, Method, Progress, genome_from_genes};
+use cleave::search::{CutGenome, Method, genome_from_genes};
 use glam::DVec3;
 use serde_json::json;
 
 use super::batch::{self, BatchOptions};
+use super::progress::Reporter;
 use super::{PrintArgs, load_solid, parse_vec3, print_json};
 
 /// The bundled sample, so `cleave decompose` works from any folder.
@@ -147,16 +150,10 @@ pub(crate) fn load(model: Option<&Path>) -> anyhow::Result<(Mesh, PathBuf)> {
     match model {
         Some(path) => Ok((load_solid(path)?.mesh, path.to_path_buf())),
         None => {
-            let file = parse_stl(SAMPLE).context("the bundled sample is damaged")?;
-            Ok((into_solid(file.mesh)?, PathBuf::from(SAMPLE_NAME)))
+            let model = parse_model(SAMPLE).context("the bundled sample is damaged")?;
+            Ok((model.mesh, PathBuf::from(SAMPLE_NAME)))
         }
     }
-}
-
-/// The model's result folder name: its file stem.
-pub(crate) fn model_name(path: &Path) -> String {
-    path.file_stem()
-        .map_or_else(|| "model".into(), |s| s.to_string_lossy().into_owned())
 }
 
 /// Runs `cleave decompose`: one model (or the sample) as before, or a batch when given
@@ -199,28 +196,43 @@ fn run_single(
     config: DecomposeConfig,
     model: Option<&Path>,
 ) -> anyhow::Result<()> {
-    let (mesh, path) = load(model)?;
-    let name = model_name(&path);
-    let out = args.job.out.clone().unwrap_or_else(|| PathBuf::from("out"));
-    refuse_existing(&out, args.job.force, &name)?;
-    let show = std::io::stderr().is_terminal() && !args.job.json;
-    let mut progress = |p: Progress| {
-        if show {
-            let best = p
-                .best_overhang_mm2
-                .map_or("-".into(), |b| format!("{b:.1} mm²"));
-            eprint!(
-                "\r\x1b[Ksearching: generation {}/{}  evaluations {}  best overhang {best}",
-                p.generation, p.planned, p.evaluations
-            );
-            let _ = std::io::stderr().flush();
-        }
+    let (source, path) = match model {
+        Some(path) => (Source::File(path), path.to_path_buf()),
+        None => (
+            Source::Bytes {
+                name: SAMPLE_NAME,
+                bytes: SAMPLE,
+            },
+            PathBuf::from(SAMPLE_NAME),
+        ),
     };
-    let d = decompose(&mesh, &config, &mut progress).with_context(|| path.display().to_string())?;
-    if show {
-        eprintln!();
-    }
-    finish(&args.job, &out, &path, &name, &d, &config)
+    let name = result_name_of(&path);
+    let out = args.job.out.clone().unwrap_or_else(|| PathBuf::from("out"));
+    let mut reporter = Reporter::new(path.display().to_string(), args.job.json);
+    let request = Request {
+        source,
+        out: &out,
+        name: &name,
+        configure: &|_| config,
+        slicing: None,
+        replace: args.job.force,
+        max_input_bytes: cleave::input::DEFAULT_MAX_INPUT_BYTES,
+    };
+    let published = pipeline::run(&request, &mut |e| reporter.event(e));
+    reporter.clear();
+    let published = match published {
+        Ok(p) => p,
+        Err(PipelineError::Exists(target)) => {
+            anyhow::bail!("{} already exists (pass --force to replace it)", target.display())
+        }
+        Err(PipelineError::Infeasible { dir, reason }) => anyhow::bail!(
+            "{}: {reason} (the attempted result is in {})",
+            path.display(),
+            dir.display()
+        ),
+        Err(e) => return Err(anyhow::Error::new(e).context(path.display().to_string())),
+    };
+    finish(&args.job, &path, &name, &published.dir, &published.decomposition, &config)
 }
 
 pub(crate) fn run_apply(args: ApplyArgs) -> anyhow::Result<()> {
@@ -231,20 +243,24 @@ pub(crate) fn run_apply(args: ApplyArgs) -> anyhow::Result<()> {
         (None, None) => anyhow::bail!("give --genome or --from with --solution"),
     };
     let (mesh, path) = load(Some(&args.model))?;
-    let name = model_name(&path);
+    let name = result_name_of(&path);
     if let Some(out) = &args.job.out {
         refuse_existing(out, args.job.force, &name)?;
     }
     let d = apply_genome(&mesh, &genome, &config).with_context(|| path.display().to_string())?;
     match &args.job.out {
-        Some(out) => finish(&args.job, out, &path, &name, &d, &config),
+        Some(out) => {
+            let dir = write_result(out, &name, &path, &d, &config, args.job.force)?;
+            finish(&args.job, &path, &name, &dir, &d, &config)
+        }
         None if args.job.json => print_json(&objective_json(&d)),
         None => {
             println!(
-                "{} cut{}, {} pieces, overhang {:.1} mm²{}",
+                "{} cut{}, {} piece{}, overhang {:.1} mm²{}",
                 d.cuts.len(),
                 if d.cuts.len() == 1 { "" } else { "s" },
                 d.pieces.len(),
+                if d.pieces.len() == 1 { "" } else { "s" },
                 d.overhang_mm2,
                 if d.feasible { "" } else { " (infeasible)" }
             );
@@ -266,13 +282,12 @@ fn refuse_existing(out: &Path, force: bool, name: &str) -> anyhow::Result<()> {
 
 fn finish(
     job: &JobArgs,
-    out: &Path,
     path: &Path,
     name: &str,
+    dir: &Path,
     d: &Decomposition,
     config: &DecomposeConfig,
 ) -> anyhow::Result<()> {
-    let dir = write_result(out, name, path, d, config, job.force)?;
     if job.json {
         return print_json(&assembly_json(d, name, path, config));
     }
@@ -292,17 +307,16 @@ fn finish(
             0.0
         },
     );
-    if !d.feasible {
-        println!(
-            "  warning: no solution was found in which every piece is big enough and fits the \
-             build volume; this is the closest (try more --max-cuts or --generations)"
-        );
+    if let Some(why) = d.infeasible(config) {
+        println!("  warning: {why}");
     }
     println!("  {} evaluations in {:.1} s", d.evaluations, d.wall_s);
     for s in &d.front {
         println!(
-            "  front: {} cuts, {:.1} mm² (search mesh)",
-            s.fitness.cuts, s.fitness.overhang_mm2
+            "  front: {} cut{}, {:.1} mm² (search mesh)",
+            s.fitness.cuts,
+            if s.fitness.cuts == 1 { "" } else { "s" },
+            s.fitness.overhang_mm2
         );
     }
     println!("wrote {}", dir.display());

@@ -8,6 +8,7 @@ mod decompose;
 mod inspect;
 mod orient;
 mod print;
+mod progress;
 mod queue;
 mod verify;
 mod watch;
@@ -133,10 +134,27 @@ pub fn main() -> ExitCode {
             }) {
                 return ExitCode::SUCCESS;
             }
-            eprintln!("cleave: {e:#}");
+            eprintln!("cleave: {}", one_line(&e));
             ExitCode::from(1)
         }
     }
+}
+
+/// The error and its causes in one line, each said once: many messages already hold
+/// their cause's text (`cannot write X: {source}`), which is then not repeated.
+pub(crate) fn one_line(e: &anyhow::Error) -> String {
+    let mut text = String::new();
+    for cause in e.chain() {
+        let c = cause.to_string();
+        if c.is_empty() || text.contains(&c) {
+            continue;
+        }
+        if !text.is_empty() {
+            text.push_str(": ");
+        }
+        text.push_str(&c);
+    }
+    text.split_whitespace().collect::<Vec<_>>().join(" ")
 }
 
 /// A closed, outward-wound model ready for cutting and orienting.

@@ -5,15 +5,17 @@ use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 use clap::Args;
-use cleave::daemon::config::Config;
-use cleave::decompose::decompose;
+use cleave::daemon::config::{Config, SlicerSettings};
+use cleave::names::result_name_of;
+use cleave::pipeline::{self, PipelineError, Request, SliceOutcome, SliceWith, Source};
 use cleave::printability::{OverhangOptions, PoseOptions};
-use cleave::report::{duration_text, read_record, record_slicing, slicing_json, write_result};
+use cleave::report::{duration_text, read_record, record_slicing, slicing_json};
 use cleave::slicing::{Original, Sliced, slice_result};
 use glam::DVec3;
 use serde_json::{Value, json};
 
-use super::decompose::{SAMPLE_NAME, load, model_name};
+use super::decompose::{SAMPLE_NAME, load};
+use super::progress::Reporter;
 use super::{load_solid, print_json};
 
 /// Arguments of `cleave verify`.
@@ -81,12 +83,41 @@ pub(crate) fn run(args: VerifyArgs) -> anyhow::Result<()> {
     settings.verify = true;
     cleave::slicer::check_arguments(&settings.arguments, settings.profile.is_some())
         .context("the slicer's arguments")?;
-    let target = if args.path.is_dir() {
-        from_result(&args, &config)?
+    let report = if args.path.is_dir() {
+        slice_existing(&args, &config, &settings)?
     } else {
-        from_model(&args, &config)?
+        slice_new(&args, &config, &settings)?
     };
+    if args.json {
+        print_json(&report_json(&report))
+    } else {
+        print_summary(&report);
+        Ok(())
+    }
+}
+
+/// A sliced result, for the report.
+struct Report {
+    dir: PathBuf,
+    model: String,
+    sliced: Sliced,
+}
+
+/// Slices a result folder in place; its pieces stay as they are.
+fn slice_existing(
+    args: &VerifyArgs,
+    config: &Config,
+    settings: &SlicerSettings,
+) -> anyhow::Result<Report> {
+    let target = from_result(args, config)?;
     let slicer = settings.slicer(target.build_volume_mm);
+    eprintln!(
+        "{}: slicing {} piece{} with {}…",
+        target.model,
+        target.pieces.len(),
+        if target.pieces.len() == 1 { "" } else { "s" },
+        slicer.executable.display()
+    );
     let sliced = slice_result(
         &target.dir,
         &target.model,
@@ -115,39 +146,64 @@ pub(crate) fn run(args: VerifyArgs) -> anyhow::Result<()> {
             target.dir.display()
         ),
     };
-    if args.json {
-        print_json(&report_json(&target, &sliced))
-    } else {
-        print_summary(&target, &sliced);
-        Ok(())
-    }
+    Ok(Report {
+        dir: target.dir,
+        model: target.model,
+        sliced,
+    })
 }
 
-/// Decomposes an STL as the daemon would with `config`, and writes its result.
-fn from_model(args: &VerifyArgs, config: &Config) -> anyhow::Result<Target> {
-    let bytes = std::fs::read(&args.path)
-        .with_context(|| format!("cannot read {}", args.path.display()))?;
-    let model = load_solid(&args.path)?;
-    let name = model_name(&args.path);
-    // Before the search, not after it.
-    anyhow::ensure!(
-        args.force || !args.out.join(&name).exists(),
-        "{} already exists (pass --force to replace it)",
-        args.out.join(&name).display()
-    );
-    let dc = config.decompose_config(&bytes);
-    let d = decompose(&model.mesh, &dc, &mut |_| {})
-        .with_context(|| args.path.display().to_string())?;
-    let dir = write_result(&args.out, &name, &args.path, &d, &dc, args.force)?;
-    Ok(Target {
-        pieces: (0..d.pieces.len())
-            .map(|i| cleave::report::piece_file(&name, i))
-            .collect(),
-        dir,
+/// Decomposes an STL as the daemon would with `config`, and slices the result before
+/// it is published.
+fn slice_new(
+    args: &VerifyArgs,
+    config: &Config,
+    settings: &SlicerSettings,
+) -> anyhow::Result<Report> {
+    let name = result_name_of(&args.path);
+    let slicer = settings.slicer(config.search.build_volume_mm);
+    let options = settings.options();
+    let mut reporter = Reporter::new(args.path.display().to_string(), args.json);
+    let request = Request {
+        source: Source::File(&args.path),
+        out: &args.out,
+        name: &name,
+        configure: &|bytes| config.decompose_config(bytes),
+        slicing: Some(SliceWith {
+            slicer: &slicer,
+            options: &options,
+            required: true,
+        }),
+        replace: args.force,
+        max_input_bytes: cleave::input::DEFAULT_MAX_INPUT_BYTES,
+    };
+    let published = pipeline::run(&request, &mut |e| reporter.event(e));
+    reporter.clear();
+    let published = match published {
+        Ok(p) => p,
+        Err(PipelineError::Slice {
+            dir: Some(dir),
+            source,
+        }) => anyhow::bail!("{}: {source}", dir.display()),
+        Err(PipelineError::Infeasible { dir, reason }) => anyhow::bail!(
+            "{}: {reason} (the attempted result is in {})",
+            args.path.display(),
+            dir.display()
+        ),
+        Err(e @ PipelineError::Exists(_)) => return Err(e.into()),
+        Err(e) => return Err(anyhow::Error::new(e).context(args.path.display().to_string())),
+    };
+    let sliced = match published.slicing {
+        SliceOutcome::Done(sliced) => *sliced,
+        // Slicing was required, so the pipeline fails rather than publish these.
+        SliceOutcome::Off | SliceOutcome::Failed(_) => {
+            anyhow::bail!("{}: the result was not sliced", published.dir.display())
+        }
+    };
+    Ok(Report {
+        dir: published.dir,
         model: name,
-        original: model.mesh,
-        pose: dc.objective.pose,
-        build_volume_mm: config.search.build_volume_mm,
+        sliced,
     })
 }
 
@@ -206,8 +262,8 @@ fn from_result(args: &VerifyArgs, config: &Config) -> anyhow::Result<Target> {
     let build_volume_mm = build_volume.unwrap_or(config.search.build_volume_mm);
     let model = record["source"]["file"]
         .as_str()
-        .map(|f| model_name(Path::new(f)))
-        .unwrap_or_else(|| model_name(&dir));
+        .map(|f| result_name_of(Path::new(f)))
+        .unwrap_or_else(|| result_name_of(&dir));
     Ok(Target {
         original,
         pose: PoseOptions::default()
@@ -231,12 +287,12 @@ fn vec3(v: &Value) -> Option<[f64; 3]> {
 
 /// The report `--json` prints: the saving's figures at the top level (`null` when
 /// not measured), then the record's `slicing` section as written.
-fn report_json(target: &Target, sliced: &Sliced) -> Value {
+fn report_json(report: &Report) -> Value {
     let mut out = json!({
-        "result": target.dir.display().to_string(),
-        "model": target.model,
+        "result": report.dir.display().to_string(),
+        "model": report.model,
     });
-    let slicing = slicing_json(sliced);
+    let slicing = slicing_json(&report.sliced);
     if let (Some(o), Some(support)) = (out.as_object_mut(), slicing["support"].as_object()) {
         o.extend(support.clone());
     }
@@ -244,14 +300,15 @@ fn report_json(target: &Target, sliced: &Sliced) -> Value {
     out
 }
 
-fn print_summary(target: &Target, sliced: &Sliced) {
+fn print_summary(report: &Report) {
+    let (sliced, n) = (&report.sliced, report.sliced.pieces.len());
     println!(
-        "{}: {} piece(s) sliced by {} in {:.1} s → {}",
-        target.model,
-        sliced.pieces.len(),
+        "{}: {n} piece{} sliced by {} in {:.1} s → {}",
+        report.model,
+        if n == 1 { "" } else { "s" },
         sliced.slicer,
         sliced.wall_s,
-        target.dir.join(cleave::slicing::GCODE_DIR).display()
+        report.dir.join(cleave::slicing::GCODE_DIR).display()
     );
     if let Some(s) = sliced.saving() {
         if s.support_before_cm3 > 0.0 {

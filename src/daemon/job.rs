@@ -6,13 +6,15 @@
 //! built, and the marker `.published` once the result has been handed over. Each step
 //! is a rename, and [`recover`] reads from what is there which step a crash interrupted:
 //!
-//! With a slicer configured, the result is built and sliced in `stage/` and renamed
-//! into `out/` once sliced, so a complete `out/<model>/` is always a sliced one.
+//! The pipeline builds (and slices) the result under a hidden name in `out/` and
+//! renames it to `out/<model>/` once complete, so a complete result is a sliced one.
+//! An infeasible result is never published: it goes to `failed/` beside its input.
 //!
 //! | in `work/<id>/`                     | meaning                     | on restart         |
 //! |-------------------------------------|-----------------------------|--------------------|
 //! | input, no complete result in `out/` | computing (or not started)  | redo               |
 //! | input, `out/<model>/` complete      | computed, not yet published | publish, finish    |
+//! | … but its record says infeasible    | computed, not yet failed    | redo (fails again) |
 //! | `.published`, `out/` empty          | published                   | finish             |
 //! | nothing of the above                | nothing left to do          | remove the folder  |
 
@@ -22,17 +24,13 @@ use std::time::Instant;
 
 use super::config::Config;
 use super::folders::{FolderError, Folders, at, free_name, move_into, write_atomic};
-use crate::decompose::decompose;
-use crate::mesh::{into_solid, parse_stl};
-use crate::report::write_result;
+use crate::pipeline::{self, Event, PipelineError, Request, SliceOutcome, SliceWith, Source};
 use crate::search::Progress;
 
 /// The marker left once a result is in the outbox.
 const PUBLISHED: &str = ".published";
 /// The folder a result is built in.
 const OUT: &str = "out";
-/// The folder a result is sliced in before it moves to [`OUT`].
-const STAGE: &str = "stage";
 /// The marker left once the result's prints are queued for the printer.
 const QUEUED: &str = ".queued";
 
@@ -59,6 +57,16 @@ impl Job {
             .file_stem()
             .map(|s| s.to_string_lossy().into_owned())
             .unwrap_or_else(|| self.name.clone())
+    }
+
+    /// The result folder's name: the model's, shortened to fit what derives from it.
+    pub fn result_name(&self) -> String {
+        crate::names::result_name(&self.model())
+    }
+
+    /// Where the result is built: `out/<result name>/` in the work folder.
+    fn built(&self) -> PathBuf {
+        self.dir.join(OUT).join(self.result_name())
     }
 }
 
@@ -94,34 +102,9 @@ pub struct Done {
     /// Time the job took (s).
     pub seconds: f64,
     /// How slicing went.
-    pub slicing: Slicing,
+    pub slicing: SliceOutcome,
     /// Prints queued for the printer (`auto_print`), in order.
     pub prints: Vec<Job>,
-}
-
-/// How slicing a result went.
-#[derive(Clone, Debug, PartialEq)]
-pub enum Slicing {
-    /// No slicer is configured.
-    Off,
-    /// Every piece (and plate) has its G-code.
-    Sliced {
-        /// The support saved, when verified.
-        saving: Option<crate::slicing::SupportSaving>,
-    },
-    /// The slicer failed; the pieces are there without G-code.
-    Failed(String),
-}
-
-impl Slicing {
-    /// `off`, `ok` or `failed (reason)`, as the status file and the log say it.
-    pub fn summary(&self) -> String {
-        match self {
-            Slicing::Off => "off".to_owned(),
-            Slicing::Sliced { .. } => "ok".to_owned(),
-            Slicing::Failed(reason) => format!("failed ({reason})"),
-        }
-    }
 }
 
 /// A fresh job id: time-ordered, unique within the root.
@@ -174,7 +157,10 @@ pub(crate) fn file_failure(
     name: &str,
     reason: &str,
 ) -> Result<PathBuf, FolderError> {
-    let target = free_name(&folders.failed, name);
+    let target = free_name(
+        &folders.failed,
+        &crate::names::file_name_within(name, crate::names::MAX_FAILED_NAME),
+    );
     let text = format!(
         "{name} could not be processed:\n{reason}\n\n(cleave {}; the file itself is next to this note, unchanged.)\n",
         env!("CARGO_PKG_VERSION")
@@ -183,133 +169,155 @@ pub(crate) fn file_failure(
         &folders.failed.join(format!("{target}.error.txt")),
         text.as_bytes(),
     )?;
+    crash_point("noted");
     let to = folders.failed.join(&target);
     std::fs::rename(file, &to).map_err(at(file))?;
     Ok(to)
 }
 
-/// Runs a claimed job to its end: the result in the outbox, or the input in `failed/`.
+/// Why a job could not be brought to its end; it stays in `work/`.
+#[derive(Debug, thiserror::Error)]
+pub enum JobError {
+    /// The disk is full. Nothing is wrong with the input: the job is worth running
+    /// again once space is freed.
+    #[error("out of disk space: {0}")]
+    OutOfSpace(String),
+    /// The daemon's own folders failed (permissions, a vanished folder). `cause` is the
+    /// job's own failure that was being recorded when it happened, if any.
+    #[error("{error}{}", cause.as_ref().map(|c| format!(" (while recording why it failed: {c})")).unwrap_or_default())]
+    Folder {
+        /// What failed.
+        error: FolderError,
+        /// The job's own failure, which the failure note was to say.
+        cause: Option<String>,
+    },
+}
+
+impl From<FolderError> for JobError {
+    fn from(error: FolderError) -> Self {
+        if crate::pipeline::is_out_of_space(&error.error) {
+            JobError::OutOfSpace(error.to_string())
+        } else {
+            JobError::Folder { error, cause: None }
+        }
+    }
+}
+
+/// Runs a claimed job to its end: the result in the outbox, or the input in `failed/`
+/// (with the attempted result beside it when the pieces do not fit the printer).
 ///
-/// `Err` means the daemon's own folders failed (disk full, permissions): the job stays
-/// in `work/` and is tried again on the next start.
+/// `Err` means the job could not be ended (a full disk, the daemon's own folders
+/// failing): it stays in `work/`, whole, to be run again.
 pub fn run(
     folders: &Folders,
     job: &Job,
     config: &Config,
     progress: &mut dyn FnMut(Progress),
-) -> Result<Outcome, FolderError> {
+) -> Result<Outcome, JobError> {
     let start = Instant::now();
-    for leftover in [job.dir.join(OUT), job.dir.join(STAGE)] {
-        if leftover.exists() {
-            std::fs::remove_dir_all(&leftover).map_err(at(&leftover))?;
-        }
-    }
-    if job.dir.join(QUEUED).exists() {
-        std::fs::remove_file(job.dir.join(QUEUED)).map_err(at(&job.dir))?;
-    }
-    match compute(job, config, progress) {
-        Ok(mut done) => {
-            if auto_print(config) {
-                done.prints = queue_prints(folders, job)?;
-            }
-            (done.result, done.original) = publish(folders, job)?;
-            done.seconds = start.elapsed().as_secs_f64();
-            Ok(Outcome::Done(done))
-        }
-        Err(reason) => {
-            let moved_to = fail(folders, job, &reason)?;
-            Ok(Outcome::Failed { reason, moved_to })
-        }
-    }
-}
-
-/// Ends a claimed job as failed: the input to `failed/` beside its reason, the work
-/// folder removed. Returns where the input went.
-pub fn fail(folders: &Folders, job: &Job, reason: &str) -> Result<PathBuf, FolderError> {
-    let moved_to = file_failure(folders, &job.input(), &job.name, reason)?;
-    remove_work(job)?;
-    Ok(moved_to)
-}
-
-/// Decomposes the input and writes the result into `out/<model>/`, sliced when a
-/// slicer is configured; the reason on failure. The paths of the facts returned are
-/// filled in by publishing.
-fn compute(job: &Job, config: &Config, progress: &mut dyn FnMut(Progress)) -> Result<Done, String> {
+    crash_point("claimed");
     let out = job.dir.join(OUT);
-    let stage = job.dir.join(STAGE);
+    for leftover in [out.clone(), job.dir.join(QUEUED)] {
+        let removed = if leftover.is_dir() {
+            std::fs::remove_dir_all(&leftover)
+        } else if leftover.exists() {
+            std::fs::remove_file(&leftover)
+        } else {
+            Ok(())
+        };
+        removed.map_err(at(&leftover))?;
+    }
+    let name = job.result_name();
     let input = job.input();
-    let bytes = std::fs::read(&input).map_err(|e| format!("cannot read the file: {e}"))?;
-    let decompose_config = config.decompose_config(&bytes);
-    let file = parse_stl(&bytes).map_err(|e| format!("not a usable STL file: {e}"))?;
-    let mesh = into_solid(file.mesh).map_err(|e| format!("not a solid: {e}"))?;
-    let d = decompose(&mesh, &decompose_config, progress).map_err(|e| e.to_string())?;
-    let model = job.model();
-    let built = write_result(&stage, &model, &input, &d, &decompose_config, false)
-        .map_err(|e| format!("cannot write the result: {e}"))?;
-    let slicing = match &config.slicer {
-        None => Slicing::Off,
-        Some(settings) => slice(
-            &built,
-            &model,
-            &d,
-            &mesh,
-            &decompose_config,
-            config,
-            settings,
-        )?,
+    let slicer = config
+        .slicer
+        .as_ref()
+        .map(|s| (s.slicer(config.search.build_volume_mm), s.options()));
+    let request = Request {
+        source: Source::File(&input),
+        out: &out,
+        name: &name,
+        configure: &|bytes| config.decompose_config(bytes),
+        slicing: slicer.as_ref().map(|(slicer, options)| SliceWith {
+            slicer,
+            options,
+            required: false,
+        }),
+        replace: true,
+        max_input_bytes: crate::input::DEFAULT_MAX_INPUT_BYTES,
     };
-    std::fs::create_dir_all(&out).map_err(|e| format!("cannot write the result: {e}"))?;
-    std::fs::rename(&built, out.join(&model))
-        .map_err(|e| format!("cannot write the result: {e}"))?;
-    Ok(Done {
-        result: PathBuf::new(),
-        original: PathBuf::new(),
+    let published = pipeline::run(&request, &mut |e| {
+        if let Event::Search(p) = e {
+            progress(p)
+        }
+    });
+    crash_point("computed");
+    let published = match published {
+        Ok(published) => published,
+        Err(e) if e.is_out_of_space() => return Err(JobError::OutOfSpace(e.to_string())),
+        Err(PipelineError::Infeasible { dir, reason }) => {
+            let reason = reason.to_string();
+            let moved_to = fail_with_result(folders, job, &reason, Some(&dir))?;
+            return Ok(Outcome::Failed { reason, moved_to });
+        }
+        Err(e) => {
+            let reason = e.to_string();
+            let moved_to = fail(folders, job, &reason)?;
+            return Ok(Outcome::Failed { reason, moved_to });
+        }
+    };
+    let prints = match (&published.slicing, auto_print(config)) {
+        (SliceOutcome::Done(sliced), true) => queue_prints(folders, job, &sliced.prints())?,
+        _ => Vec::new(),
+    };
+    crash_point("queued");
+    let (result, original) = publish(folders, job)?;
+    let d = &published.decomposition;
+    Ok(Outcome::Done(Done {
+        result,
+        original,
         pieces: d.pieces.len(),
         cuts: d.cuts.len(),
         overhang_before_mm2: d.source.overhang_best_pose_mm2,
         overhang_after_mm2: d.overhang_mm2,
-        seconds: 0.0,
-        slicing,
-        prints: Vec::new(),
-    })
+        seconds: start.elapsed().as_secs_f64(),
+        slicing: published.slicing,
+        prints,
+    }))
 }
 
-/// Slices the result built in `dir` and records how it went in it. A slicer that
-/// fails costs only the G-code: the result keeps its pieces and says why.
-fn slice(
-    dir: &Path,
-    model: &str,
-    d: &crate::decompose::Decomposition,
-    mesh: &crate::mesh::Mesh,
-    decompose_config: &crate::decompose::DecomposeConfig,
-    config: &Config,
-    settings: &super::config::SlicerSettings,
-) -> Result<Slicing, String> {
-    use crate::report::{piece_file, record_slicing};
-    use crate::slicing::{Original, slice_result};
-    let files: Vec<String> = (0..d.pieces.len()).map(|i| piece_file(model, i)).collect();
-    let original = Original {
-        mesh,
-        pose: &decompose_config.objective.pose,
-    };
-    let slicer = settings.slicer(config.search.build_volume_mm);
-    let outcome = slice_result(
-        dir,
-        model,
-        &files,
-        Some(original),
-        &slicer,
-        &settings.options(),
-    )
-    .map_err(|e| e.to_string());
-    record_slicing(dir, outcome.as_ref().map_err(String::as_str))
-        .map_err(|e| format!("cannot write the result: {e}"))?;
-    Ok(match outcome {
-        Ok(sliced) => Slicing::Sliced {
-            saving: sliced.saving(),
+/// Ends a claimed job as failed: the input to `failed/` beside its reason, the work
+/// folder removed. Returns where the input went.
+pub fn fail(folders: &Folders, job: &Job, reason: &str) -> Result<PathBuf, JobError> {
+    fail_with_result(folders, job, reason, None)
+}
+
+/// [`fail`], with the attempted result kept beside the input as `<name>.result/`.
+fn fail_with_result(
+    folders: &Folders,
+    job: &Job,
+    reason: &str,
+    result: Option<&Path>,
+) -> Result<PathBuf, JobError> {
+    let noted = |error: FolderError| match JobError::from(error) {
+        JobError::Folder { error, .. } => JobError::Folder {
+            error,
+            cause: Some(reason.to_owned()),
         },
-        Err(reason) => Slicing::Failed(reason),
-    })
+        full => full,
+    };
+    let moved_to = file_failure(folders, &job.input(), &job.name, reason).map_err(noted)?;
+    crash_point("failed");
+    if let Some(result) = result.filter(|r| r.is_dir()) {
+        let mut kept = moved_to.clone().into_os_string();
+        kept.push(".result");
+        let kept = PathBuf::from(kept);
+        std::fs::rename(result, &kept)
+            .map_err(at(result))
+            .map_err(noted)?;
+    }
+    remove_work(job).map_err(noted)?;
+    Ok(moved_to)
 }
 
 /// Whether sliced plates go to the printer on their own.
@@ -317,27 +325,12 @@ fn auto_print(config: &Config) -> bool {
     config.printer.as_ref().is_some_and(|p| p.auto_print)
 }
 
-/// The G-code to print from a result's `slicing` record, in order: its plates, or
-/// its pieces when it has no plates; nothing when slicing failed.
-fn prints_of(slicing: &serde_json::Value) -> Vec<String> {
-    if slicing["status"] != "ok" {
-        return Vec::new();
-    }
-    let files = |key: &str| -> Vec<String> {
-        slicing[key]
-            .as_array()
-            .map(|list| {
-                list.iter()
-                    .filter_map(|p| p["gcode"].as_str().map(str::to_owned))
-                    .collect()
-            })
-            .unwrap_or_default()
-    };
-    let plates = files("plates");
-    if plates.is_empty() {
-        files("pieces")
-    } else {
-        plates
+/// Aborts the process at the named step of a job when the test-only variable
+/// `CLEAVE_TEST_CRASH_AT` names it, so tests reach every row of the recovery table on
+/// purpose instead of by timing a SIGKILL.
+pub(crate) fn crash_point(step: &str) {
+    if std::env::var_os("CLEAVE_TEST_CRASH_AT").is_some_and(|s| s == step) {
+        std::process::abort();
     }
 }
 
@@ -345,11 +338,9 @@ fn prints_of(slicing: &serde_json::Value) -> Vec<String> {
 /// result is published: `print/<job id>-NN/`, so doing it again after a crash finds
 /// what was already queued instead of queueing it twice. The marker [`QUEUED`] says
 /// it is done. The result keeps its G-code whatever the queue does with its copies.
-fn queue_prints(folders: &Folders, job: &Job) -> Result<Vec<Job>, FolderError> {
-    let built = job.dir.join(OUT).join(job.model());
+fn queue_prints(folders: &Folders, job: &Job, prints: &[String]) -> Result<Vec<Job>, FolderError> {
+    let built = job.built();
     let marker = job.dir.join(QUEUED);
-    let record = crate::report::read_record(&built).ok();
-    let prints = record.map(|r| prints_of(&r["slicing"])).unwrap_or_default();
     let mut queued = Vec::with_capacity(prints.len());
     for (k, file) in prints.iter().enumerate() {
         let id = format!("{}-{:02}", job.id, k + 1);
@@ -380,13 +371,15 @@ fn queue_prints(folders: &Folders, job: &Job) -> Result<Vec<Job>, FolderError> {
 /// Hands the computed result to the outbox and the original to `done/`; returns where
 /// each went.
 fn publish(folders: &Folders, job: &Job) -> Result<(PathBuf, PathBuf), FolderError> {
-    let built = job.dir.join(OUT).join(job.model());
+    let built = job.built();
     let marker = job.dir.join(PUBLISHED);
     // The marker first: once the rename below happened, it is what says so.
-    let name = free_name(&folders.outbox, &job.model());
+    let name = free_name(&folders.outbox, &job.result_name());
     write_atomic(&marker, name.as_bytes())?;
+    crash_point("marked");
     let result = folders.outbox.join(&name);
     std::fs::rename(&built, &result).map_err(at(&built))?;
+    crash_point("published");
     let original = finish(folders, job)?;
     Ok((result, original))
 }
@@ -466,10 +459,11 @@ pub fn recover(folders: &Folders, auto_print: bool) -> Result<Vec<Recovered>, Fo
             }
         };
         let job = Job { id, dir, name };
-        let built = job.dir.join(OUT).join(job.model());
-        if !job.name.is_empty() && is_complete(&built) && !published {
+        let built = job.built();
+        // An infeasible result is never published: running it again fails it properly.
+        if !job.name.is_empty() && is_complete(&built) && !published && is_feasible(&built) {
             if auto_print {
-                queue_prints(folders, &job)?;
+                queue_prints(folders, &job, &recorded_prints(&built))?;
             }
             publish(folders, &job)?;
             recovered.push(Recovered::Finished(job));
@@ -478,7 +472,7 @@ pub fn recover(folders: &Folders, auto_print: bool) -> Result<Vec<Recovered>, Fo
                 // Crashed between the marker and the rename: the rename is still to do.
                 let name = std::fs::read_to_string(job.dir.join(PUBLISHED)).unwrap_or_default();
                 let name = if name.is_empty() || folders.outbox.join(&name).exists() {
-                    free_name(&folders.outbox, &job.model())
+                    free_name(&folders.outbox, &job.result_name())
                 } else {
                     name
                 };
@@ -493,10 +487,46 @@ pub fn recover(folders: &Folders, auto_print: bool) -> Result<Vec<Recovered>, Fo
     Ok(recovered)
 }
 
-/// A result folder that `write_result` finished: it renames the folder into place
-/// only when complete, so existing with its record means complete.
+/// A result folder the pipeline finished: it renames the folder into place only when
+/// complete, so existing with its record means complete.
 fn is_complete(dir: &Path) -> bool {
     dir.join("assembly.json").is_file()
+}
+
+/// Whether a complete result's record says its pieces keep every constraint.
+fn is_feasible(dir: &Path) -> bool {
+    crate::report::read_record(dir).is_ok_and(|r| r["feasible"] != false)
+}
+
+/// The G-code to print from a result's `slicing` record, in order: its plates, or its
+/// pieces when it has no plates; nothing when slicing failed.
+fn prints_of(slicing: &serde_json::Value) -> Vec<String> {
+    if slicing["status"] != "ok" {
+        return Vec::new();
+    }
+    let files = |key: &str| -> Vec<String> {
+        slicing[key]
+            .as_array()
+            .map(|list| {
+                list.iter()
+                    .filter_map(|p| p["gcode"].as_str().map(str::to_owned))
+                    .collect()
+            })
+            .unwrap_or_default()
+    };
+    let plates = files("plates");
+    if plates.is_empty() {
+        files("pieces")
+    } else {
+        plates
+    }
+}
+
+/// The G-code a complete result's record says to print, in order.
+fn recorded_prints(dir: &Path) -> Vec<String> {
+    crate::report::read_record(dir)
+        .map(|r| prints_of(&r["slicing"]))
+        .unwrap_or_default()
 }
 
 #[cfg(test)]

@@ -1,5 +1,5 @@
 //! The watched-folder daemon: files dropped into `inbox/` come out as results in
-//! `outbox/`, crash-safe (DESIGN.md, "Daemon folders").
+//! `outbox/`, crash-safe.
 //!
 //! Every step of a job is an atomic rename on one filesystem, so a crash at any point
 //! loses nothing: on restart each job left in `work/` is finished or redone.
@@ -8,6 +8,7 @@ pub mod config;
 pub mod folders;
 pub mod inbox;
 pub mod job;
+pub mod lock;
 pub mod printq;
 pub mod service;
 pub mod status;

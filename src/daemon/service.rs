@@ -17,13 +17,20 @@ use tracing::{error, info, warn};
 use super::config::Config;
 use super::folders::{FolderError, Folders};
 use super::inbox::{Kind, Settler};
-use super::job::{self, Job, Outcome, Recovered, Slicing};
+use super::job::{self, Job, JobError, Outcome, Recovered};
+use crate::pipeline::SliceOutcome;
 use super::printq;
 use super::status::{Queued, Status};
 
 /// Why the daemon could not run.
 #[derive(Debug, thiserror::Error)]
 pub enum DaemonError {
+    /// The root exists and is not a folder.
+    #[error("{} is not a folder", .0.display())]
+    NotAFolder(PathBuf),
+    /// Another daemon serves the root.
+    #[error(transparent)]
+    Lock(#[from] super::lock::LockError),
     /// A daemon folder is missing, unwritable or broken.
     #[error(transparent)]
     Folder(#[from] FolderError),
@@ -45,6 +52,15 @@ const SETTLE_TICK: Duration = Duration::from_millis(250);
 /// Least time between two writes of `status.json` for progress alone.
 const STATUS_EVERY: Duration = Duration::from_secs(1);
 
+/// A job that failed for a reason outside its input is tried this many times before it
+/// is parked (kept in `work/`, listed in `status.json` with the reason).
+const MAX_ATTEMPTS: u32 = 3;
+/// Wait before retrying a job that failed for a reason outside its input; doubled for
+/// each further attempt.
+const RETRY_AFTER: Duration = Duration::from_secs(2);
+/// Wait before retrying a job that stopped on a full disk.
+const SPACE_RETRY_AFTER: Duration = Duration::from_secs(10);
+
 /// Runs the daemon until SIGTERM or SIGINT.
 pub fn run(config: Config) -> Result<(), DaemonError> {
     let runtime = tokio::runtime::Builder::new_multi_thread()
@@ -52,7 +68,17 @@ pub fn run(config: Config) -> Result<(), DaemonError> {
         .max_blocking_threads(config.workers.max(1) + 4)
         .enable_all()
         .build()?;
-    let result = runtime.block_on(serve(config));
+    let result = runtime.block_on(async {
+        let mut sigterm = signal(SignalKind::terminate())?;
+        let mut sigint = signal(SignalKind::interrupt())?;
+        let stop = async move {
+            tokio::select! {
+                _ = sigterm.recv() => {}
+                _ = sigint.recv() => {}
+            }
+        };
+        serve(config, stop).await
+    });
     // Jobs still running are abandoned, not waited for: their work folders make the
     // next start redo them, exactly as after a crash.
     runtime.shutdown_timeout(Duration::from_millis(200));
@@ -60,10 +86,20 @@ pub fn run(config: Config) -> Result<(), DaemonError> {
 }
 
 /// A finished job, as reported back from its thread.
-type Finished = (Job, Result<Outcome, String>);
+type Finished = (Job, Result<Outcome, JobError>);
 
-async fn serve(config: Config) -> Result<(), DaemonError> {
+/// Serves `config.root` until `shutdown` completes (the signals, in [`run`]).
+pub async fn serve(
+    config: Config,
+    shutdown: impl std::future::Future<Output = ()>,
+) -> Result<(), DaemonError> {
     let folders = Folders::new(&config.root);
+    if folders.root.exists() && !folders.root.is_dir() {
+        return Err(DaemonError::NotAFolder(folders.root.clone()));
+    }
+    std::fs::create_dir_all(&folders.root).map_err(super::folders::at(&folders.root))?;
+    // Held until this function returns; the kernel lets it go if the process dies.
+    let _lock = super::lock::lock_root(&folders.root)?;
     folders.create()?;
     let status = Arc::new(Mutex::new(Status::new()));
     let mut queue: VecDeque<Job> = VecDeque::new();
@@ -125,13 +161,15 @@ async fn serve(config: Config) -> Result<(), DaemonError> {
             error,
         })?;
 
-    let mut sigterm = signal(SignalKind::terminate())?;
-    let mut sigint = signal(SignalKind::interrupt())?;
+    tokio::pin!(shutdown);
     let (done_tx, mut done_rx) = mpsc::unbounded_channel::<Finished>();
     let mut settler = Settler::new(config.settle());
     let mut settle_tick = tokio::time::interval(SETTLE_TICK);
     let mut rescan = tokio::time::interval(config.rescan());
-    let mut running = 0usize;
+    let mut running: Vec<Job> = Vec::new();
+    // Jobs to run again later (a full disk, a failing folder), with when.
+    let mut deferred: Vec<(Instant, Job)> = Vec::new();
+    let mut attempts: std::collections::HashMap<String, u32> = Default::default();
     let mut last_status = Instant::now() - STATUS_EVERY;
     let workers = config.workers.max(1);
     let config = Arc::new(config);
@@ -146,12 +184,20 @@ async fn serve(config: Config) -> Result<(), DaemonError> {
             _ = rescan.tick() => look = true,
             _ = settle_tick.tick() => look = !settler.waiting().is_empty(),
             Some((job, result)) = done_rx.recv() => {
-                running -= 1;
+                running.retain(|j| j.id != job.id);
                 changed = true;
-                report(&status, &job, result, prints.as_ref());
+                if let Some(retry) = report(&status, &job, result, prints.as_ref(), &mut attempts) {
+                    deferred.push((Instant::now() + retry, job));
+                }
             }
-            _ = sigterm.recv() => break,
-            _ = sigint.recv() => break,
+            _ = &mut shutdown => break,
+        }
+        let now = Instant::now();
+        let (due, later): (Vec<_>, Vec<_>) = deferred.drain(..).partition(|(at, _)| *at <= now);
+        deferred = later;
+        for (_, job) in due {
+            changed = true;
+            queue.push_back(job);
         }
         if look {
             for (path, kind) in settler.poll(&folders.inbox, Instant::now()) {
@@ -160,9 +206,9 @@ async fn serve(config: Config) -> Result<(), DaemonError> {
                 take(&folders, &status, &mut queue, prints.as_ref(), &path, kind);
             }
         }
-        while running < workers {
+        while running.len() < workers {
             let Some(job) = queue.pop_front() else { break };
-            running += 1;
+            running.push(job.clone());
             changed = true;
             spawn_job(
                 job,
@@ -174,11 +220,11 @@ async fn serve(config: Config) -> Result<(), DaemonError> {
         }
         if changed || last_status.elapsed() >= STATUS_EVERY {
             last_status = Instant::now();
-            write_status(&folders, &status, &settler, &queue);
+            write_status(&folders, &status, &settler, &queue, &deferred);
         }
     }
 
-    let abandoned = running;
+    let abandoned = running.len();
     // Their slicers go now; the jobs are redone on the next start anyway.
     crate::slicer::stop_all();
     info!(
@@ -188,8 +234,23 @@ async fn serve(config: Config) -> Result<(), DaemonError> {
     let _ = sd_notify::notify(&[sd_notify::NotifyState::Stopping]);
     if let Ok(mut s) = status.lock() {
         s.accepting = false;
+        s.state = "stopped";
+        // What is left in work/ is redone on the next start, in this order.
+        s.running.clear();
+        s.redo_on_start = running
+            .iter()
+            .chain(deferred.iter().map(|(_, j)| j))
+            .chain(queue.iter())
+            .map(|j| Queued {
+                file: j.name.clone(),
+                state: "claimed",
+                reason: None,
+            })
+            .collect();
     }
-    write_status(&folders, &status, &settler, &queue);
+    queue.clear();
+    deferred.clear();
+    write_status(&folders, &status, &settler, &queue, &deferred);
     Ok(())
 }
 
@@ -270,8 +331,7 @@ fn spawn_job(
             })
         }));
         let result = match result {
-            Ok(Ok(outcome)) => Ok(outcome),
-            Ok(Err(e)) => Err(e.to_string()),
+            Ok(result) => result,
             Err(panic) => {
                 let what = panic
                     .downcast_ref::<&str>()
@@ -282,23 +342,22 @@ fn spawn_job(
                 // cannot crash every restart, and say so.
                 let reason =
                     format!("internal error in cleave ({what}); please report it with this file");
-                match job::fail(&folders, &job, &reason) {
-                    Ok(moved_to) => Ok(Outcome::Failed { reason, moved_to }),
-                    Err(e) => Err(e.to_string()),
-                }
+                job::fail(&folders, &job, &reason).map(|moved_to| Outcome::Failed { reason, moved_to })
             }
         };
         let _ = done.send((job, result));
     });
 }
 
-/// Logs a finished job and records it in the status.
+/// Logs a finished job and records it in the status; returns when to run it again
+/// if it could not be ended.
 fn report(
     status: &Mutex<Status>,
     job: &Job,
-    result: Result<Outcome, String>,
+    result: Result<Outcome, JobError>,
     prints: Option<&mpsc::UnboundedSender<Job>>,
-) {
+    attempts: &mut std::collections::HashMap<String, u32>,
+) -> Option<Duration> {
     // The prints first: they are on disk already, and a status lock poisoned by a
     // panic elsewhere must not keep them from the printer.
     if let Ok(Outcome::Done(d)) = &result {
@@ -309,10 +368,13 @@ fn report(
             }
         }
     }
-    let Ok(mut s) = status.lock() else { return };
+    let mut s = status.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
+    s.running.retain(|r| r.job != job.id);
+    s.set_aside.retain(|r| r.job != job.id);
     match result {
         Ok(Outcome::Done(d)) => {
-            if let Slicing::Failed(reason) = &d.slicing {
+            attempts.remove(&job.id);
+            if let SliceOutcome::Failed(reason) = &d.slicing {
                 warn!(job = %job.id, file = %job.name, reason = %reason, "sliced: failed; the pieces are in the result without G-code");
             }
             info!(
@@ -328,15 +390,34 @@ fn report(
                 "done"
             );
             s.finish(&job.id, &job.name, &d);
+            None
         }
         Ok(Outcome::Failed { reason, moved_to }) => {
+            attempts.remove(&job.id);
             warn!(job = %job.id, file = %job.name, reason = %reason, "failed");
             s.fail(Some(&job.id), &job.name, &reason, &moved_to);
+            None
+        }
+        Err(JobError::OutOfSpace(why)) => {
+            // Nothing is wrong with the file: it waits, whole, for space to be freed.
+            warn!(job = %job.id, file = %job.name, "out of disk space, kept in work/ and tried again in {} s: {why}", SPACE_RETRY_AFTER.as_secs());
+            s.set_aside(&job.id, &job.name, "waiting for disk space", &why);
+            Some(SPACE_RETRY_AFTER)
         }
         Err(e) => {
-            // The daemon's own folders failed: the job stays in work/ for the next start.
-            error!(job = %job.id, file = %job.name, "job interrupted, kept in work/: {e}");
-            s.running.retain(|r| r.job != job.id);
+            let n = attempts.entry(job.id.clone()).or_insert(0);
+            *n += 1;
+            let reason = e.to_string();
+            if *n < MAX_ATTEMPTS {
+                let wait = RETRY_AFTER * 2u32.pow(*n - 1);
+                error!(job = %job.id, file = %job.name, attempt = *n, "job could not be ended, kept in work/ and tried again in {} s: {reason}", wait.as_secs());
+                s.set_aside(&job.id, &job.name, "retrying", &reason);
+                Some(wait)
+            } else {
+                error!(job = %job.id, file = %job.name, attempts = *n, "job could not be ended, parked in work/ until the next start: {reason}");
+                s.set_aside(&job.id, &job.name, "parked", &reason);
+                None
+            }
         }
     }
 }
@@ -346,6 +427,7 @@ fn write_status(
     status: &Mutex<Status>,
     settler: &Settler,
     queue: &VecDeque<Job>,
+    deferred: &[(Instant, Job)],
 ) {
     let Ok(mut s) = status.lock() else { return };
     s.queued = settler
@@ -357,12 +439,18 @@ fn write_status(
                 .map(|n| n.to_string_lossy().into_owned())
                 .unwrap_or_default(),
             state: "arriving",
+            reason: None,
         })
         .chain(queue.iter().map(|j| Queued {
             file: j.name.clone(),
             state: "claimed",
+            reason: None,
         }))
         .collect();
+    let waiting: Vec<&str> = deferred.iter().map(|(_, j)| j.id.as_str()).collect();
+    // Parked jobs stay listed; the others only while they wait for their retry.
+    s.set_aside
+        .retain(|a| a.state == "parked" || waiting.contains(&a.job.as_str()));
     if let Err(e) = s.write(&folders.status_file()) {
         warn!("cannot write status.json: {e}");
     }

@@ -21,12 +21,20 @@ pub struct Status {
     pub started_unix_s: u64,
     /// Unix time of this snapshot (s).
     pub updated_unix_s: u64,
+    /// `running`, or `stopped` once it has stopped (after SIGTERM).
+    pub state: &'static str,
     /// Whether it is still taking files (false once it is stopping).
     pub accepting: bool,
     /// Files waiting: in the inbox until complete, or claimed and waiting for a worker.
     pub queued: Vec<Queued>,
     /// Jobs being computed.
     pub running: Vec<Running>,
+    /// Jobs kept in `work/` that could not be ended: waiting for disk space, waiting
+    /// for a retry, or parked after their last attempt (with the reason).
+    pub set_aside: Vec<SetAside>,
+    /// Once stopped: the jobs left in `work/`, which the next start runs again.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub redo_on_start: Vec<Queued>,
     /// The most recent finished jobs, newest first.
     pub done: VecDeque<Finished>,
     /// The most recent failed inputs, newest first.
@@ -45,6 +53,23 @@ pub struct Queued {
     pub file: String,
     /// `"arriving"` (in the inbox, waiting to be complete) or `"claimed"`.
     pub state: &'static str,
+    /// Why it waits, when it waits for something other than its turn.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub reason: Option<String>,
+}
+
+/// A job kept in `work/` that could not be ended.
+#[derive(Clone, Debug, Serialize, PartialEq)]
+pub struct SetAside {
+    /// Job id (its folder in `work/`).
+    pub job: String,
+    /// The file's name.
+    pub file: String,
+    /// `"waiting for disk space"`, `"retrying"` or `"parked"` (not tried again before
+    /// the next start).
+    pub state: &'static str,
+    /// Why.
+    pub reason: String,
 }
 
 /// A job being computed.
@@ -63,6 +88,7 @@ pub struct Running {
     /// Fitness evaluations so far.
     pub evaluations: u64,
     /// Least overhang found so far (mm²).
+    #[serde(serialize_with = "tenths_opt")]
     pub best_overhang_mm2: Option<f64>,
 }
 
@@ -78,15 +104,18 @@ pub struct Finished {
     /// Cuts.
     pub cuts: usize,
     /// Overhang of the uncut model in its best pose (mm²).
+    #[serde(serialize_with = "tenths")]
     pub overhang_before_mm2: f64,
     /// Overhang of the pieces (mm²).
+    #[serde(serialize_with = "tenths")]
     pub overhang_after_mm2: f64,
     /// Seconds it took.
+    #[serde(serialize_with = "hundredths")]
     pub seconds: f64,
     /// `off`, `ok`, or `failed (reason)`.
     pub sliced: String,
     /// The support the slicer says the cut saves (% of the original's), when verified.
-    #[serde(skip_serializing_if = "Option::is_none")]
+    #[serde(skip_serializing_if = "Option::is_none", serialize_with = "tenths_opt")]
     pub support_saving_pct: Option<f64>,
     /// G-code queued for the printer (`auto_print`).
     #[serde(skip_serializing_if = "Vec::is_empty")]
@@ -113,6 +142,28 @@ pub struct Totals {
     pub failed: u64,
 }
 
+/// Figures in the file carry the digits they mean: areas to 0.1 mm², times to 0.01 s.
+fn rounded(x: f64, digits: i32) -> f64 {
+    let k = 10f64.powi(digits);
+    let v = (x * k).round() / k;
+    if v == 0.0 { 0.0 } else { v }
+}
+
+fn tenths<S: serde::Serializer>(x: &f64, s: S) -> Result<S::Ok, S::Error> {
+    s.serialize_f64(rounded(*x, 1))
+}
+
+fn tenths_opt<S: serde::Serializer>(x: &Option<f64>, s: S) -> Result<S::Ok, S::Error> {
+    match x {
+        Some(x) => s.serialize_some(&rounded(*x, 1)),
+        None => s.serialize_none(),
+    }
+}
+
+fn hundredths<S: serde::Serializer>(x: &f64, s: S) -> Result<S::Ok, S::Error> {
+    s.serialize_f64(rounded(*x, 2))
+}
+
 /// Seconds since the Unix epoch.
 pub fn unix_now() -> u64 {
     std::time::SystemTime::now()
@@ -126,6 +177,7 @@ impl Status {
         Status {
             pid: std::process::id(),
             started_unix_s: unix_now(),
+            state: "running",
             accepting: true,
             ..Status::default()
         }
@@ -167,13 +219,27 @@ impl Status {
             seconds: done.seconds,
             sliced: done.slicing.summary(),
             support_saving_pct: match &done.slicing {
-                super::job::Slicing::Sliced { saving, .. } => saving.map(|s| s.saving_pct),
+                crate::pipeline::SliceOutcome::Done(sliced) => {
+                    sliced.saving().map(|s| s.saving_pct)
+                }
                 _ => None,
             },
             queued_for_printer: done.prints.iter().map(|j| j.name.clone()).collect(),
         });
         self.done.truncate(HISTORY);
         self.totals.done += 1;
+    }
+
+    /// A job could not be ended and stays in `work/` (see [`SetAside`]).
+    pub fn set_aside(&mut self, job: &str, file: &str, state: &'static str, reason: &str) {
+        self.running.retain(|r| r.job != job);
+        self.set_aside.retain(|r| r.job != job);
+        self.set_aside.push(SetAside {
+            job: job.to_owned(),
+            file: file.to_owned(),
+            state,
+            reason: reason.to_owned(),
+        });
     }
 
     /// An input failed (a job, or a file rejected from the inbox).

@@ -84,7 +84,7 @@ pub fn write_result(
     std::fs::create_dir_all(out).map_err(io(out))?;
     crate::atomic::remove_stale(&target, "partial");
     let tmp = crate::atomic::temporary_beside(&target, "partial");
-    let result = fill(&tmp, model, source_file, d, config)
+    let result = write_files(&tmp, model, source_file, d, config)
         .and_then(|()| crate::atomic::replace_dir(&tmp, &target).map_err(io(&target)));
     if result.is_err() {
         let _ = std::fs::remove_dir_all(&tmp);
@@ -92,7 +92,9 @@ pub fn write_result(
     result.map(|()| target)
 }
 
-fn fill(
+/// Writes a result's files (pieces, pictures, record, sheet) into the empty folder
+/// `dir`, which the caller renames into place once complete.
+pub fn write_files(
     dir: &Path,
     model: &str,
     source_file: &Path,

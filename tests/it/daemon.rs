@@ -11,7 +11,7 @@ use serde_json::Value;
 use crate::util::{sample, shared_meshes};
 
 /// A quick search, and files taken after half a second of quiet.
-const QUICK: &str = "
+pub(crate) const QUICK: &str = "
 settle_seconds = 0.5
 rescan_seconds = 1.0
 [search]
@@ -21,14 +21,21 @@ simplify = 0.2
 ";
 
 /// A running daemon on its own root; killed when dropped.
-struct Daemon {
+pub(crate) struct Daemon {
     root: PathBuf,
     child: Option<Child>,
     log: PathBuf,
+    /// Extra environment for the next spawn (e.g. a crash point).
+    pub(crate) env: Vec<(String, String)>,
 }
 
 impl Daemon {
-    fn start(root: &Path, config: &str) -> Daemon {
+    pub(crate) fn start(root: &Path, config: &str) -> Daemon {
+        Daemon::start_with(root, config, &[])
+    }
+
+    /// Starts with extra environment variables.
+    pub(crate) fn start_with(root: &Path, config: &str, env: &[(&str, &str)]) -> Daemon {
         let file = root.join("cleave.toml");
         std::fs::write(
             &file,
@@ -43,12 +50,16 @@ impl Daemon {
             root: root.to_path_buf(),
             child: None,
             log,
+            env: env
+                .iter()
+                .map(|(k, v)| (k.to_string(), v.to_string()))
+                .collect(),
         };
         d.spawn();
         d
     }
 
-    fn spawn(&mut self) {
+    pub(crate) fn spawn(&mut self) {
         let log = std::fs::OpenOptions::new()
             .create(true)
             .append(true)
@@ -59,6 +70,7 @@ impl Daemon {
             .arg("--config")
             .arg(self.root.join("cleave.toml"))
             .env("CLEAVE_LOG", "info")
+            .envs(self.env.iter().map(|(k, v)| (k, v)))
             .stdout(Stdio::null())
             .stderr(log)
             .spawn()
@@ -70,11 +82,11 @@ impl Daemon {
         });
     }
 
-    fn dir(&self, sub: &str) -> PathBuf {
+    pub(crate) fn dir(&self, sub: &str) -> PathBuf {
         self.root.join(sub)
     }
 
-    fn names(&self, sub: &str) -> Vec<String> {
+    pub(crate) fn names(&self, sub: &str) -> Vec<String> {
         let mut v: Vec<String> = std::fs::read_dir(self.dir(sub))
             .map(|r| {
                 r.flatten()
@@ -86,16 +98,16 @@ impl Daemon {
         v
     }
 
-    fn status(&self) -> Option<Value> {
+    pub(crate) fn status(&self) -> Option<Value> {
         let text = std::fs::read_to_string(self.root.join("status.json")).ok()?;
         serde_json::from_str(&text).ok()
     }
 
-    fn log(&self) -> String {
+    pub(crate) fn log(&self) -> String {
         std::fs::read_to_string(&self.log).unwrap_or_default()
     }
 
-    fn wait_for(&self, what: &str, timeout: Duration, done: impl Fn(&Daemon) -> bool) {
+    pub(crate) fn wait_for(&self, what: &str, timeout: Duration, done: impl Fn(&Daemon) -> bool) {
         let start = Instant::now();
         while !done(self) {
             assert!(
@@ -112,8 +124,24 @@ impl Daemon {
         }
     }
 
+    /// Waits for the daemon to exit by itself (a crash point); returns its status.
+    pub(crate) fn wait_exit(&mut self, timeout: Duration) -> std::process::ExitStatus {
+        let mut child = self.child.take().expect("running");
+        let start = Instant::now();
+        loop {
+            if let Some(status) = child.try_wait().unwrap() {
+                return status;
+            }
+            if start.elapsed() > timeout {
+                let _ = child.kill();
+                panic!("the daemon did not exit in {timeout:?}:\n{}", self.log());
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+
     /// Sends a signal to the daemon and waits for it to exit; returns how long it took.
-    fn signal(&mut self, sig: &str) -> Duration {
+    pub(crate) fn signal(&mut self, sig: &str) -> Duration {
         let mut child = self.child.take().expect("running");
         let start = Instant::now();
         Command::new("kill")
@@ -135,7 +163,7 @@ impl Drop for Daemon {
 }
 
 /// Tells the daemon's print queue the bed is clear, as an operator would.
-fn queue_continue(root: &Path) {
+pub(crate) fn queue_continue(root: &Path) {
     let out = Command::new(env!("CARGO_BIN_EXE_cleave"))
         .args(["queue", "continue", "--root"])
         .arg(root)
@@ -150,14 +178,14 @@ fn queue_continue(root: &Path) {
 
 /// Copies `from` into the inbox the way a careful tool does: under a temporary name,
 /// then renamed.
-fn drop_file(d: &Daemon, from: &Path, name: &str) {
+pub(crate) fn drop_file(d: &Daemon, from: &Path, name: &str) {
     let tmp = d.dir("inbox").join(format!("{name}.part"));
     std::fs::copy(from, &tmp).unwrap();
     std::fs::rename(&tmp, d.dir("inbox").join(name)).unwrap();
 }
 
 /// A closed cube as binary STL bytes (prints as it is: no cut).
-fn cube_stl(size: f32) -> Vec<u8> {
+pub(crate) fn cube_stl(size: f32) -> Vec<u8> {
     let v = |i: usize| {
         [
             (i & 1) as f32 * size,
@@ -193,7 +221,7 @@ fn cube_stl(size: f32) -> Vec<u8> {
 }
 
 /// Checks a result folder: its record, and every piece closed.
-fn assert_result(dir: &Path) {
+pub(crate) fn assert_result(dir: &Path) {
     let record: Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("assembly.json")).unwrap()).unwrap();
     assert!(dir.join("assembly.html").is_file());
@@ -206,7 +234,7 @@ fn assert_result(dir: &Path) {
 }
 
 /// Nothing half-made in the outbox: no hidden folders, every result complete.
-fn assert_outbox_whole(d: &Daemon) {
+pub(crate) fn assert_outbox_whole(d: &Daemon) {
     for name in d.names("outbox") {
         assert!(
             !name.starts_with('.'),
@@ -230,8 +258,10 @@ fn dropped_models_come_out_with_pieces_and_their_originals_in_done() {
         );
         expected.insert(0, "Dolphin");
     }
+    // The status is written after each job has ended: waiting on it, not on done/,
+    // leaves no window in which a job is half reported.
     d.wait_for("the results", Duration::from_secs(120), |d| {
-        d.names("done").len() == expected.len()
+        d.status().is_some_and(|s| s["totals"]["done"] == expected.len() as u64)
     });
     assert_eq!(d.names("outbox"), expected);
     assert_outbox_whole(&d);
@@ -387,7 +417,7 @@ fn fifty_files_at_once_are_each_processed_exactly_once() {
         std::fs::rename(staging.join(n), d.dir("inbox").join(n)).unwrap();
     }
     d.wait_for("fifty results", Duration::from_secs(180), |d| {
-        d.names("done").len() == 50
+        d.status().is_some_and(|s| s["totals"]["done"] == 50)
     });
     assert_eq!(d.names("done"), names);
     let results: Vec<String> = names

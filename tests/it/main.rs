@@ -13,6 +13,9 @@ mod cli;
 mod config;
 /// The daemon on real folders: dropping, slow writers, broken files, kills, many files.
 mod daemon;
+/// Every job ends in one place: crash points, a second daemon, long names, full disks,
+/// unwritable folders, infeasible and tiny models.
+mod daemon_failures;
 /// Decomposition end to end: known answers, reassembly, determinism, build volume.
 mod decompose;
 /// Geometry invariants on the real meshes: cuts stay closed, volumes add up, known answers.

@@ -1,0 +1,200 @@
+//! Reading a model a user gave: the file's bytes, within a size limit, into a closed,
+//! outward solid at a printable scale.
+//!
+//! Every refusal is one line a user understands; the file itself is never changed.
+
+use std::io::Read;
+use std::path::Path;
+
+use crate::mesh::{Mesh, NotSolid, StlErrorKind, into_solid, parse_stl};
+
+/// Largest input read by default (bytes): a 512 MB binary STL holds about ten million
+/// triangles, far more than any printable model needs.
+pub const DEFAULT_MAX_INPUT_BYTES: u64 = 512 * 1024 * 1024;
+
+/// Smallest model accepted, across its largest extent (mm). Below this nothing prints,
+/// and such a size almost always means a file in metres or inches.
+pub const MIN_MODEL_SIZE_MM: f64 = 0.1;
+
+/// A model ready to be cut.
+#[derive(Clone, Debug)]
+pub struct Model {
+    /// The closed, outward-wound mesh.
+    pub mesh: Mesh,
+    /// The file's size (bytes).
+    pub bytes: u64,
+}
+
+/// Why a file is not a model cleave can cut.
+#[derive(Debug, thiserror::Error)]
+pub enum InputError {
+    /// The file could not be opened or read.
+    #[error("cannot read the file: {0}")]
+    Io(std::io::Error),
+    /// The file is larger than the configured limit.
+    #[error(
+        "the file is {} MB, more than the {} MB cleave reads (max_input_mb)",
+        mb(*size),
+        mb(*limit)
+    )]
+    TooLarge {
+        /// Its size (bytes).
+        size: u64,
+        /// The limit (bytes).
+        limit: u64,
+    },
+    /// The bytes are not a usable STL file.
+    #[error("{0}")]
+    Stl(StlErrorKind),
+    /// The mesh is not a closed solid.
+    #[error("{0}")]
+    NotSolid(NotSolid),
+    /// The model is too small to print: probably in other units.
+    #[error(
+        "the model is {} mm across: is it in metres? scale it first (cleave reads STL in millimetres)",
+        size_text(*size_mm)
+    )]
+    TooSmall {
+        /// Its largest extent (mm).
+        size_mm: f64,
+    },
+}
+
+fn mb(bytes: u64) -> String {
+    let mb = bytes as f64 / (1024.0 * 1024.0);
+    if mb >= 10.0 {
+        format!("{mb:.0}")
+    } else {
+        format!("{mb:.1}")
+    }
+}
+
+/// A small length with enough digits to be read, without exponent notation.
+fn size_text(mm: f64) -> String {
+    if mm <= 0.0 || !mm.is_finite() {
+        return "0".to_owned();
+    }
+    // Two significant digits, trailing zeros dropped: 0.00001, 0.05, 0.073.
+    let digits = ((-mm.log10()).ceil().max(0.0) as usize + 1).min(12);
+    let text = format!("{mm:.digits$}");
+    if text.contains('.') {
+        text.trim_end_matches('0').trim_end_matches('.').to_owned()
+    } else {
+        text
+    }
+}
+
+/// Reads the model in `path`, refusing a file larger than `max_bytes` before reading it.
+pub fn read_model(path: &Path, max_bytes: u64) -> Result<Model, InputError> {
+    parse_model(&read_bytes(path, max_bytes)?)
+}
+
+/// Reads a file whole, refusing one larger than `max_bytes` before reading it.
+pub fn read_bytes(path: &Path, max_bytes: u64) -> Result<Vec<u8>, InputError> {
+    let file = std::fs::File::open(path).map_err(InputError::Io)?;
+    let size = file.metadata().map_err(InputError::Io)?.len();
+    if size > max_bytes {
+        return Err(InputError::TooLarge {
+            size,
+            limit: max_bytes,
+        });
+    }
+    let mut bytes = Vec::with_capacity(size as usize);
+    // A file that grows while it is read is still held to the limit.
+    file.take(max_bytes.saturating_add(1))
+        .read_to_end(&mut bytes)
+        .map_err(InputError::Io)?;
+    if bytes.len() as u64 > max_bytes {
+        return Err(InputError::TooLarge {
+            size: bytes.len() as u64,
+            limit: max_bytes,
+        });
+    }
+    Ok(bytes)
+}
+
+/// Turns a file's bytes into a model.
+pub fn parse_model(bytes: &[u8]) -> Result<Model, InputError> {
+    let file = parse_stl(bytes).map_err(InputError::Stl)?;
+    let mesh = into_solid(file.mesh).map_err(InputError::NotSolid)?;
+    let size_mm = mesh.aabb().map_or(0.0, |b| b.size().max_element());
+    if size_mm < MIN_MODEL_SIZE_MM {
+        return Err(InputError::TooSmall { size_mm });
+    }
+    Ok(Model {
+        mesh,
+        bytes: bytes.len() as u64,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn cube_stl(size: f32) -> Vec<u8> {
+        let mut out = vec![0u8; 80];
+        let c = |x: u8, y: u8, z: u8| [x as f32 * size, y as f32 * size, z as f32 * size];
+        let quads = [
+            [c(0, 0, 0), c(0, 1, 0), c(1, 1, 0), c(1, 0, 0)],
+            [c(0, 0, 1), c(1, 0, 1), c(1, 1, 1), c(0, 1, 1)],
+            [c(0, 0, 0), c(1, 0, 0), c(1, 0, 1), c(0, 0, 1)],
+            [c(0, 1, 0), c(0, 1, 1), c(1, 1, 1), c(1, 1, 0)],
+            [c(0, 0, 0), c(0, 0, 1), c(0, 1, 1), c(0, 1, 0)],
+            [c(1, 0, 0), c(1, 1, 0), c(1, 1, 1), c(1, 0, 1)],
+        ];
+        out.extend_from_slice(&12u32.to_le_bytes());
+        for q in quads {
+            for t in [[q[0], q[1], q[2]], [q[0], q[2], q[3]]] {
+                out.extend_from_slice(&[0u8; 12]);
+                for p in t {
+                    for x in p {
+                        out.extend_from_slice(&x.to_le_bytes());
+                    }
+                }
+                out.extend_from_slice(&[0, 0]);
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn a_cube_in_metres_is_refused_with_its_size() {
+        let e = parse_model(&cube_stl(1e-5)).unwrap_err();
+        assert!(matches!(e, InputError::TooSmall { .. }), "{e}");
+        assert_eq!(
+            e.to_string(),
+            "the model is 0.00001 mm across: is it in metres? scale it first \
+             (cleave reads STL in millimetres)"
+        );
+        assert!(parse_model(&cube_stl(0.2)).is_ok());
+        assert!(parse_model(&cube_stl(20.0)).is_ok());
+    }
+
+    #[test]
+    fn a_file_over_the_limit_is_refused_before_it_is_read() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("big.stl");
+        let f = std::fs::File::create(&path).unwrap();
+        // Sparse: a gigabyte that takes no disk and must not be read into memory.
+        f.set_len(1 << 30).unwrap();
+        let e = read_model(&path, DEFAULT_MAX_INPUT_BYTES).unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "the file is 1024 MB, more than the 512 MB cleave reads (max_input_mb)"
+        );
+        std::fs::write(&path, cube_stl(10.0)).unwrap();
+        assert!(read_model(&path, DEFAULT_MAX_INPUT_BYTES).is_ok());
+        assert!(matches!(
+            read_model(&path, 100),
+            Err(InputError::TooLarge { size: 684, .. })
+        ));
+    }
+
+    #[test]
+    fn not_an_stl_says_so_once() {
+        let e = parse_model(&[b'x'; 200]).unwrap_err();
+        let text = e.to_string();
+        assert!(text.starts_with("not an STL file:"), "{text}");
+        assert_eq!(text.matches("not an STL").count(), 1, "{text}");
+    }
+}
