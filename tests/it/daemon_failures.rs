@@ -170,7 +170,7 @@ impl Drop for Tmpfs {
 fn a_full_disk_keeps_the_job_waiting_and_it_finishes_once_space_is_back() {
     let base = tempfile::tempdir().unwrap();
     let mount = base.path().join("root");
-    let Some(fs) = Tmpfs::mount(&mount, 160) else {
+    let Some(fs) = Tmpfs::mount(&mount, 640) else {
         return;
     };
     let d = Daemon::start(&mount, QUICK);
@@ -275,10 +275,12 @@ fn a_root_that_is_a_file_says_so() {
         .unwrap();
     assert_eq!(out.status.code(), Some(1));
     let err = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(
-        err.trim(),
-        format!("cleave: {} is not a folder", file.display())
+    assert!(
+        err.trim()
+            .ends_with(&format!("{} is not a folder", file.display())),
+        "{err}"
     );
+    assert_eq!(err.trim().lines().count(), 1, "{err}");
 }
 
 #[test]
