@@ -259,12 +259,7 @@ fn realise(
 ) -> Result<Decomposition, DecomposeError> {
     let frame = frame_of(model);
     let full = Objective::new(model.clone(), frame, source.volume_mm3, *config);
-    let scored = full.score(genome);
-    if scored.pieces.is_empty() {
-        // Applying failed on the full mesh (the score says so); report it as an error.
-        let planes: Vec<Plane> = genome.iter().map(|c| cut_plane(c, &frame)).collect();
-        crate::search::apply_cuts(model, &planes, crate::mesh::snap_tolerance(model))?;
-    }
+    let scored = full.score(genome)?;
     // Cap ids are genome positions; number the effective cuts 0, 1, … for people.
     let mut cut_number = vec![usize::MAX; genome.len()];
     let mut cuts = Vec::new();

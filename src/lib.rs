@@ -13,7 +13,6 @@
 pub mod atomic;
 pub mod daemon;
 pub mod decompose;
-pub mod glyph;
 pub mod label;
 pub mod mesh;
 pub mod printability;

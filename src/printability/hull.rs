@@ -16,7 +16,7 @@
 use glam::{DVec2, DVec3};
 use parry3d_f64::transformation::{ConvexHullError, try_convex_hull};
 
-use super::pose::PoseError;
+use super::error::PoseError;
 
 /// How far (relative to the bounding-box diagonal) a hull vertex may lie from a facet's
 /// plane and still belong to it.

@@ -3,15 +3,17 @@
 //!
 //! Knows nothing of the search.
 
+mod error;
 mod fit;
 mod hull;
 mod overhang;
 mod pose;
 
+pub use error::PoseError;
 pub use overhang::{
     Overhang, OverhangEvaluator, OverhangOptions, overhang_area, overhanging_faces,
 };
-pub use pose::{Pose, PoseError, PoseMode, PoseOptions, best_pose, place_on_bed};
+pub use pose::{Pose, PoseMode, PoseOptions, best_pose, place_on_bed};
 
 #[cfg(test)]
 pub(crate) mod test_meshes {

@@ -260,11 +260,6 @@ impl OverhangEvaluator {
         self.evaluate_with_floor(up, self.floor(up))
     }
 
-    /// Overhang area for unit `up` when the lowest height along `up` is already known.
-    pub fn area_with_floor(&self, up: DVec3, floor: f64) -> f64 {
-        self.evaluate_with_floor(up, floor).overhang_mm2
-    }
-
     /// Overhang and bed contact for unit `up` with a known lowest height `floor`.
     pub fn evaluate_with_floor(&self, up: DVec3, floor: f64) -> Overhang {
         self.evaluate_bounded(up, floor, f64::INFINITY)

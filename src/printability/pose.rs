@@ -18,8 +18,8 @@
 use std::cmp::Ordering;
 
 use glam::{DMat3, DQuat, DVec2, DVec3};
-use parry3d_f64::transformation::ConvexHullError;
 
+use super::error::PoseError;
 use super::fit::{Fit, fit, yaw_rotation};
 use super::hull::{HullFacets, hull_facets, planar_hull_contains};
 use super::overhang::{Overhang, OverhangEvaluator, OverhangOptions, lowest};
@@ -94,12 +94,6 @@ impl PoseOptions {
         self.build_volume = build_volume;
         self
     }
-
-    /// Returns these options with another tie tolerance (mm²).
-    pub fn with_tie_tolerance_mm2(mut self, mm2: f64) -> Self {
-        self.tie_tolerance_mm2 = mm2;
-        self
-    }
 }
 
 /// A print pose of a piece.
@@ -120,29 +114,6 @@ pub struct Pose {
     /// How far the piece overshoots the build volume in this pose, as
     /// `max(w/X, d/Y, h/Z) − 1`; 0 when it fits or no build volume is set.
     pub oversize: f64,
-}
-
-/// Why no pose could be found: the input is not a solid.
-#[derive(Debug, PartialEq, thiserror::Error)]
-pub enum PoseError {
-    /// The mesh has no faces with area.
-    #[error("the mesh has no faces with area")]
-    Empty,
-    /// A solid needs at least four corners.
-    #[error("the mesh uses only {points} vertices; a solid needs at least 4")]
-    TooFewPoints {
-        /// Vertices the faces use.
-        points: usize,
-    },
-    /// All vertices lie in one plane (or on a line).
-    #[error("the mesh is flat: its convex hull encloses {volume_mm3:e} mm³")]
-    Flat {
-        /// Volume of the convex hull.
-        volume_mm3: f64,
-    },
-    /// parry could not build the convex hull.
-    #[error("convex hull failed")]
-    Hull(#[from] ConvexHullError),
 }
 
 /// The best print pose of `mesh` (see the module doc), or why there is none.

@@ -238,7 +238,7 @@ impl Canvas {
 
     /// Draws `text` (digits) in a white disc centred at pixel `at`, `height` pixels high.
     pub fn draw_number(&mut self, at: DVec2, text: &str, height: f64) {
-        let width = crate::glyph::text_width(text) * height;
+        let width = crate::label::glyph::text_width(text) * height;
         let radius = (width.max(height) * 0.5 + height * 0.35) as f32;
         if let Some(disc) = PathBuilder::from_circle(at.x as f32, at.y as f32, radius) {
             self.pixmap.fill_path(
@@ -262,7 +262,7 @@ impl Canvas {
         }
         // Glyphs are y-up with the origin at the bottom-left; pixels are y-down.
         let origin = at + DVec2::new(-width / 2.0, height / 2.0);
-        let polygons: Vec<Vec<DVec2>> = crate::glyph::outline(text)
+        let polygons: Vec<Vec<DVec2>> = crate::label::glyph::outline(text)
             .into_iter()
             .map(|poly| {
                 poly.into_iter()

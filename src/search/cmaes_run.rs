@@ -1,11 +1,11 @@
 //! The CMA-ES search: one fixed-length run per number of cuts, k = 1, 2, …
 
 use super::cmaes::{CmaConfig, CmaEs};
-use super::front::Archive;
+use super::config::SearchConfig;
+use super::front::{Archive, Outcome, Progress};
 use super::genome::{Cut, CutGenome, across_seam, genome_from_genes};
-use super::objective::Objective;
-use super::rng;
-use super::run::{Outcome, Progress, SearchConfig, evaluate_all, tag};
+use super::objective::{Objective, evaluate_all};
+use super::rng::{self, tag};
 
 /// Generations one CMA-ES run may take at most.
 const MAX_ITERATIONS: usize = 150;

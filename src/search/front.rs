@@ -1,4 +1,5 @@
-//! The Pareto front over (overhang, cuts) and choosing one answer from it.
+//! The Pareto front over (overhang, cuts), choosing one answer from it, and what a
+//! search reports while it runs and when it ends.
 
 use super::fitness::Fitness;
 use super::genome::CutGenome;
@@ -55,11 +56,6 @@ impl Archive {
         }
     }
 
-    /// The best solution with exactly `cuts` effective cuts, if any was feasible.
-    pub fn best_with(&self, cuts: usize) -> Option<&Solution> {
-        self.best.get(cuts).and_then(Option::as_ref)
-    }
-
     /// The least overhang of any feasible solution.
     pub fn best_overhang(&self) -> Option<f64> {
         self.best
@@ -100,6 +96,29 @@ pub fn choose(front: &[Solution], tolerance_mm2: f64) -> Option<&Solution> {
         .iter()
         .filter(|s| s.fitness.overhang_mm2 <= least + tolerance_mm2.max(0.0))
         .min_by_key(|s| s.fitness.cuts)
+}
+
+/// Where a running search is, for progress displays and logs.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Progress {
+    /// Generations (or CMA-ES iterations) done.
+    pub generation: usize,
+    /// Of how many planned (an upper bound for CMA-ES).
+    pub planned: usize,
+    /// Fitness evaluations done.
+    pub evaluations: u64,
+    /// Least feasible overhang found so far (mm²).
+    pub best_overhang_mm2: Option<f64>,
+}
+
+/// What a search found.
+#[derive(Clone, Debug)]
+pub struct Outcome {
+    /// The Pareto front over (overhang, cuts), fewest cuts first; the uncut model is
+    /// always a candidate, so it is the first entry when it is feasible.
+    pub front: Vec<Solution>,
+    /// Fitness evaluations spent.
+    pub evaluations: u64,
 }
 
 #[cfg(test)]

@@ -19,13 +19,15 @@ pub use nsga2::{Individual, Nsga2, Nsga2Config, Variation};
 
 pub mod bsp;
 mod cmaes_run;
+mod config;
 pub mod front;
 pub mod genome;
 pub mod objective;
 mod run;
 
 pub use bsp::{Applied, apply_cuts};
-pub use front::{Archive, Solution, choose};
+pub use config::{Method, SearchConfig};
+pub use front::{Archive, Outcome, Progress, Solution, choose};
 pub use genome::{Cut, CutGenome, cut_genes, cut_plane, genome_from_genes};
 pub use objective::{Objective, ObjectiveConfig, Scored, ScoredPiece};
-pub use run::{Method, Outcome, Progress, SearchConfig, search};
+pub use run::search;

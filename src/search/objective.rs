@@ -1,12 +1,14 @@
 //! The objective: how much overhang a decomposition leaves, with how many cuts, and
 //! whether its pieces are printable at all (big enough, fitting the printer).
 
-use crate::mesh::{Aabb, Mesh, snap_tolerance};
+use rayon::prelude::*;
+
+use crate::mesh::{Aabb, Mesh, SplitError, snap_tolerance};
 use crate::printability::{Pose, PoseOptions, best_pose};
 
 use super::bsp::{Applied, apply_cuts};
 use super::fitness::Fitness;
-use super::genome::{Cut, cut_plane};
+use super::genome::{Cut, CutGenome, cut_plane};
 
 /// Violation charged for a genome whose cuts could not be applied (a cap that would not
 /// close): far worse than any piece-size or build-volume shortfall.
@@ -92,28 +94,24 @@ impl Objective {
         &self.config
     }
 
-    /// The score of `genome` (hot path: used thousands of times per search).
+    /// The score of `genome` (hot path: used thousands of times per search); a genome
+    /// whose cuts cannot be applied scores as broken, worse than any other shortfall.
     pub fn evaluate(&self, genome: &[Cut]) -> Fitness {
-        self.score(genome).fitness
+        match self.score(genome) {
+            Ok(scored) => scored.fitness,
+            Err(_) => Fitness {
+                overhang_mm2: f64::INFINITY,
+                cuts: genome.len() as u32,
+                violation: BROKEN_CUT_VIOLATION,
+            },
+        }
     }
 
-    /// The score of `genome` with its pieces and their poses.
-    pub fn score(&self, genome: &[Cut]) -> Scored {
+    /// The score of `genome` with its pieces and their poses, or why its cuts could not
+    /// be applied to the mesh.
+    pub fn score(&self, genome: &[Cut]) -> Result<Scored, SplitError> {
         let planes: Vec<_> = genome.iter().map(|c| cut_plane(c, &self.frame)).collect();
-        let Applied { pieces, effective } = match apply_cuts(&self.mesh, &planes, self.snap) {
-            Ok(a) => a,
-            Err(_) => {
-                return Scored {
-                    fitness: Fitness {
-                        overhang_mm2: f64::INFINITY,
-                        cuts: genome.len() as u32,
-                        violation: BROKEN_CUT_VIOLATION,
-                    },
-                    effective: vec![true; genome.len()],
-                    pieces: Vec::new(),
-                };
-            }
-        };
+        let Applied { pieces, effective } = apply_cuts(&self.mesh, &planes, self.snap)?;
         let mut overhang = 0.0;
         let mut violation = 0.0;
         let pieces: Vec<ScoredPiece> = pieces
@@ -139,7 +137,7 @@ impl Objective {
                 }
             })
             .collect();
-        Scored {
+        Ok(Scored {
             fitness: Fitness {
                 overhang_mm2: overhang,
                 cuts: effective.iter().filter(|&&e| e).count() as u32,
@@ -147,8 +145,14 @@ impl Objective {
             },
             effective,
             pieces,
-        }
+        })
     }
+}
+
+/// Evaluates genomes in parallel, results in input order (so the archive and the
+/// selection see them in the same order however rayon schedules the work).
+pub(crate) fn evaluate_all(objective: &Objective, genomes: &[CutGenome]) -> Vec<Fitness> {
+    genomes.par_iter().map(|g| objective.evaluate(g)).collect()
 }
 
 #[cfg(test)]

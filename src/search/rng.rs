@@ -79,20 +79,20 @@ pub fn below(rng: &mut ChaCha8Rng, n: usize) -> usize {
     (m >> 64) as usize
 }
 
-/// Fisher–Yates shuffle driven by [`below`].
-pub fn shuffle<T>(rng: &mut ChaCha8Rng, items: &mut [T]) {
-    for i in (1..items.len()).rev() {
-        let j = below(rng, i + 1);
-        items.swap(i, j);
-    }
-}
-
 /// SplitMix64's finaliser: a bijective 64-bit mix.
 fn splitmix64(x: u64) -> u64 {
     let mut z = x.wrapping_add(0x9E37_79B9_7F4A_7C15);
     z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
     z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
     z ^ (z >> 31)
+}
+
+/// Tags that separate the random streams of the parts of one run.
+pub(crate) mod tag {
+    pub const INITIAL: u64 = 1;
+    pub const BREED: u64 = 2;
+    pub const CMAES: u64 = 3;
+    pub const POLISH: u64 = 4;
 }
 
 #[cfg(test)]
@@ -175,16 +175,5 @@ mod tests {
         for c in counts {
             assert!((9_400..10_600).contains(&c), "{counts:?}");
         }
-    }
-
-    #[test]
-    fn shuffle_is_a_permutation() {
-        let mut r = stream(1, 1, 1);
-        let mut v: Vec<usize> = (0..50).collect();
-        shuffle(&mut r, &mut v);
-        let mut sorted = v.clone();
-        sorted.sort_unstable();
-        assert_eq!(sorted, (0..50).collect::<Vec<_>>());
-        assert_ne!(v, sorted);
     }
 }

@@ -1,80 +1,12 @@
-//! Running a search: the initial population, generations evaluated in parallel, the
-//! Pareto archive, progress reports.
+//! Running a search: the chosen optimiser, and the NSGA-II run (initial population,
+//! generations evaluated in parallel, the Pareto archive, progress reports, polish).
 
-use rayon::prelude::*;
-
-use super::fitness::Fitness;
-use super::front::{Archive, Solution};
+use super::config::{Method, SearchConfig};
+use super::front::{Archive, Outcome, Progress};
 use super::genome::{CutGenome, genome_from_genes};
 use super::nsga2::{CutVariation, Individual, Nsga2, Nsga2Config, random_genome};
-use super::objective::Objective;
-use super::rng;
-
-/// Which optimiser searches.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Method {
-    /// NSGA-II over variable-length genomes: the whole front in one run.
-    #[default]
-    Moga,
-    /// CMA-ES, one fixed-length run per number of cuts.
-    Cmaes,
-}
-
-/// Settings of a search.
-#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
-pub struct SearchConfig {
-    /// The optimiser.
-    pub method: Method,
-    /// Seed of every random draw: the same seed gives the same result on any machine
-    /// and thread count.
-    pub seed: u64,
-    /// Most cuts a solution may have.
-    pub max_cuts: usize,
-    /// Individuals per generation (NSGA-II).
-    pub population: usize,
-    /// Generations after the initial population (NSGA-II).
-    pub generations: usize,
-    /// CMA-ES: start run k from the best of k − 1 cuts plus a random one (default)
-    /// rather than from a random point (the paper).
-    pub cmaes_seeded: bool,
-}
-
-impl Default for SearchConfig {
-    fn default() -> Self {
-        SearchConfig {
-            method: Method::Moga,
-            seed: 1,
-            max_cuts: 6,
-            population: 50,
-            generations: 50,
-            cmaes_seeded: true,
-        }
-    }
-}
-
-/// Where a running search is, for progress displays and logs.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Progress {
-    /// Generations (or CMA-ES iterations) done.
-    pub generation: usize,
-    /// Of how many planned (an upper bound for CMA-ES).
-    pub planned: usize,
-    /// Fitness evaluations done.
-    pub evaluations: u64,
-    /// Least feasible overhang found so far (mm²).
-    pub best_overhang_mm2: Option<f64>,
-}
-
-/// What a search found.
-#[derive(Clone, Debug)]
-pub struct Outcome {
-    /// The Pareto front over (overhang, cuts), fewest cuts first; the uncut model is
-    /// always a candidate, so it is the first entry when it is feasible.
-    pub front: Vec<Solution>,
-    /// Fitness evaluations spent.
-    pub evaluations: u64,
-}
+use super::objective::{Objective, evaluate_all};
+use super::rng::{self, tag};
 
 /// Runs the configured search on `objective`.
 pub fn search(
@@ -86,20 +18,6 @@ pub fn search(
         Method::Moga => moga(objective, config, progress),
         Method::Cmaes => super::cmaes_run::cmaes(objective, config, progress),
     }
-}
-
-/// Evaluates genomes in parallel, results in input order (so the archive and the
-/// selection see them in the same order however rayon schedules the work).
-pub(crate) fn evaluate_all(objective: &Objective, genomes: &[CutGenome]) -> Vec<Fitness> {
-    genomes.par_iter().map(|g| objective.evaluate(g)).collect()
-}
-
-/// Tags that separate the random streams of the parts of one run.
-pub(crate) mod tag {
-    pub const INITIAL: u64 = 1;
-    pub const BREED: u64 = 2;
-    pub const CMAES: u64 = 3;
-    pub const POLISH: u64 = 4;
 }
 
 fn moga(

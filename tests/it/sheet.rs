@@ -156,7 +156,7 @@ fn engraved_numbers_keep_pieces_closed_and_take_only_their_recess() {
                     // The recess is as deep as asked, and no more than the glyph box.
                     let box_volume = label.height_mm
                         * label.height_mm
-                        * cleave::glyph::text_width(&label.text)
+                        * cleave::label::glyph::text_width(&label.text)
                         * label.depth_mm;
                     assert!(recess <= box_volume, "{name} {i}: {recess} > {box_volume}");
                     assert!(

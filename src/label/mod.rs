@@ -8,8 +8,9 @@
 
 use glam::DVec3;
 
-use crate::glyph;
 use crate::mesh::{EngraveError, FaceOrigin, FlatRegion, Mesh, engrave};
+
+pub mod glyph;
 
 /// How piece numbers are engraved.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]

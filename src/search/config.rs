@@ -1,0 +1,44 @@
+//! What a search is asked to do: the optimiser and its budget.
+
+/// Which optimiser searches.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Method {
+    /// NSGA-II over variable-length genomes: the whole front in one run.
+    #[default]
+    Moga,
+    /// CMA-ES, one fixed-length run per number of cuts.
+    Cmaes,
+}
+
+/// Settings of a search.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct SearchConfig {
+    /// The optimiser.
+    pub method: Method,
+    /// Seed of every random draw: the same seed gives the same result on any machine
+    /// and thread count.
+    pub seed: u64,
+    /// Most cuts a solution may have.
+    pub max_cuts: usize,
+    /// Individuals per generation (NSGA-II).
+    pub population: usize,
+    /// Generations after the initial population (NSGA-II).
+    pub generations: usize,
+    /// CMA-ES: start run k from the best of k − 1 cuts plus a random one (default)
+    /// rather than from a random point (the paper).
+    pub cmaes_seeded: bool,
+}
+
+impl Default for SearchConfig {
+    fn default() -> Self {
+        SearchConfig {
+            method: Method::Moga,
+            seed: 1,
+            max_cuts: 6,
+            population: 50,
+            generations: 50,
+            cmaes_seeded: true,
+        }
+    }
+}
