@@ -21,3 +21,6 @@ pub mod report;
 pub mod search;
 pub mod slicer;
 pub mod slicing;
+
+#[cfg(test)]
+pub(crate) mod test_meshes;

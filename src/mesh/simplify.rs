@@ -169,9 +169,7 @@ fn drop_duplicate_triangles(indices: &[u32]) -> Vec<[u32; 3]> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::mesh::read_stl;
     use crate::mesh::trimesh::tests::cuboid;
-    use std::path::Path;
     use std::time::Instant;
 
     /// A UV sphere: closed, outward wound, `2 + rings·(segments)` vertices.
@@ -237,19 +235,10 @@ mod tests {
         assert_eq!(drop_duplicate_triangles(&idx), [[0, 1, 2], [6, 7, 8]]);
     }
 
-    fn shared_mesh(name: &str) -> Option<Mesh> {
-        let path = Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("../shared/meshes")
-            .join(name);
-        if !path.exists() {
-            eprintln!("skipping: {} not found", path.display());
-            return None;
-        }
-        Some(read_stl(&path).unwrap().mesh)
-    }
-
     fn check_tenth(name: &str) {
-        let Some(m) = shared_mesh(name) else { return };
+        let Some(m) = crate::test_meshes::load(name) else {
+            return;
+        };
         let start = Instant::now();
         let s = simplify(&m, 0.1);
         let ms = start.elapsed().as_secs_f64() * 1e3;
@@ -278,7 +267,7 @@ mod tests {
 
     #[test]
     fn low_poly_cad_part_keeps_its_shape() {
-        let Some(m) = shared_mesh("synthetic/arch.stl") else {
+        let Some(m) = crate::test_meshes::load("synthetic/arch.stl") else {
             return;
         };
         let s = simplify(&m, 0.1);

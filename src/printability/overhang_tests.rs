@@ -1,6 +1,6 @@
 use super::*;
 use crate::mesh::{Mesh, cuboid};
-use crate::printability::test_meshes::{load, synthetic};
+use crate::test_meshes::{load, synthetic};
 use glam::{DMat3, DQuat, DVec3};
 use proptest::prelude::*;
 use std::sync::OnceLock;
@@ -135,9 +135,106 @@ fn threshold_is_strict() {
     assert_close(overhang_area(&m, DVec3::Z, &ninety), 100.0, 1e-9);
 }
 
+/// A prism 2 mm long (x) over the right triangle (y, z) = (0, 0), (0, 3), (3, 3): its
+/// underside, from the bed edge up to the top, faces exactly 45° from straight down.
+///
+/// The underside's cross products are (0, ±6, ∓6), whose unit normal rounds to exactly
+/// −cos 45° in z (by division and by multiplication with the reciprocal alike), so the
+/// face sits on the threshold itself, not a rounding error to either side.
+fn prism_at_45() -> Mesh {
+    let v = [
+        [0.0, 0.0, 0.0],
+        [0.0, 0.0, 3.0],
+        [0.0, 3.0, 3.0],
+        [2.0, 0.0, 0.0],
+        [2.0, 0.0, 3.0],
+        [2.0, 3.0, 3.0],
+    ];
+    let f = [
+        [0, 1, 2],
+        [3, 5, 4],
+        [0, 3, 4],
+        [0, 4, 1],
+        [1, 4, 5],
+        [1, 5, 2],
+        [0, 2, 5],
+        [0, 5, 3],
+    ];
+    Mesh::new(v.map(DVec3::from).to_vec(), f.to_vec()).unwrap()
+}
+
+#[test]
+fn a_face_exactly_at_the_critical_angle_does_not_overhang() {
+    let m = prism_at_45();
+    crate::mesh::check_closed(&m).unwrap();
+    assert!(m.signed_volume() > 0.0);
+    let underside = [6, 7];
+    for f in underside {
+        let n = m.face_cross(f) / m.face_cross(f).length();
+        assert_eq!(
+            n.z,
+            -45f64.to_radians().cos(),
+            "the test face is off the threshold"
+        );
+        assert_eq!(m.face_cross(f).normalize().z, n.z);
+    }
+    let at = |deg: f64| OverhangOptions::default().with_critical_angle_deg(deg);
+    let flagged = |deg: f64| -> Vec<usize> {
+        let flags = overhanging_faces(&m, DVec3::Z, &at(deg));
+        (0..m.face_count()).filter(|&f| flags[f]).collect()
+    };
+    // Strictly within θc of down: exactly at it is not, for both ways of asking.
+    assert_eq!(overhang_area(&m, DVec3::Z, &at(45.0)), 0.0);
+    assert_eq!(flagged(45.0), Vec::<usize>::new());
+    // A hair wider and the whole underside (3√2 × 2 mm) counts; a hair narrower, nothing.
+    assert_close(
+        overhang_area(&m, DVec3::Z, &at(45.0001)),
+        6.0 * 2f64.sqrt(),
+        1e-12,
+    );
+    assert_eq!(flagged(45.0001), underside);
+    assert_eq!(overhang_area(&m, DVec3::Z, &at(44.9999)), 0.0);
+    assert_eq!(flagged(44.9999), Vec::<usize>::new());
+}
+
+#[test]
+fn a_face_rests_on_the_bed_only_with_all_three_corners() {
+    // A tetrahedron whose bottom face A C B has A and B on the bed and C lifted by `lift`
+    // (5.7° from straight down); the other faces are vertical or face up. The bottom
+    // face is written with each corner in each position in turn, so a bed test that
+    // looks at only some of the corners misses the lifted one in one of them.
+    let (a, b, c, d) = (0u32, 1, 2, 3);
+    for lift in [1.0, 0.15] {
+        let v = vec![
+            DVec3::ZERO,
+            DVec3::new(10.0, 0.0, 0.0),
+            DVec3::new(0.0, 10.0, lift),
+            DVec3::new(0.0, 0.0, 10.0),
+        ];
+        let bottom = 0.5 * (v[2] - v[0]).cross(v[1] - v[0]).length();
+        for bottom_face in [[a, c, b], [c, b, a], [b, a, c]] {
+            let f = vec![bottom_face, [a, b, d], [a, d, c], [b, c, d]];
+            let m = Mesh::new(v.clone(), f).unwrap();
+            crate::mesh::check_closed(&m).unwrap();
+            let o = OverhangEvaluator::new(&m, &OverhangOptions::default()).evaluate(DVec3::Z);
+            let flags = overhanging_faces(&m, DVec3::Z, &OverhangOptions::default());
+            if lift > 0.2 {
+                assert_close(o.overhang_mm2, bottom, 1e-9);
+                assert_eq!(o.bed_mm2, 0.0, "{bottom_face:?}");
+                assert_eq!(flags, [true, false, false, false], "{bottom_face:?}");
+            } else {
+                // Lifted less than the bed tolerance: all three corners rest.
+                assert_eq!(o.overhang_mm2, 0.0, "{bottom_face:?}");
+                assert_close(o.bed_mm2, bottom, 1e-9);
+                assert_eq!(flags, [false; 4], "{bottom_face:?}");
+            }
+        }
+    }
+}
+
 #[test]
 fn ramps_left_face_sits_at_63_4_degrees() {
-    let m = synthetic("ramps");
+    let Some(m) = synthetic("ramps") else { return };
     let left = 20.0 * 500f64.sqrt();
     let right = 20.0 * 2000f64.sqrt();
     assert_close(area(&m, DVec3::Z), right, 1e-3);
@@ -168,7 +265,7 @@ fn synthetic_shapes_as_stored_match_the_sources_table() {
         ("sphere", 738.6, 0.06),
         ("torus", 1182.8, 0.06),
     ] {
-        let m = synthetic(name);
+        let Some(m) = synthetic(name) else { return };
         let got = overhang_area(&m, DVec3::Z, &exact);
         assert!(
             (got - want).abs() <= tol,
@@ -193,14 +290,17 @@ fn default_bed_tolerance_takes_in_the_lowest_band_of_round_shapes() {
         ("mushroom", 1176.206),
         ("arch", 471.050),
     ] {
-        let got = area(&synthetic(name), DVec3::Z);
+        let Some(m) = synthetic(name) else { return };
+        let got = area(&m, DVec3::Z);
         assert!((got - want).abs() <= 6e-4, "{name}: got {got}, want {want}");
     }
 }
 
 #[test]
 fn evaluator_splits_downward_area_into_overhang_and_bed() {
-    let m = synthetic("open_box");
+    let Some(m) = synthetic("open_box") else {
+        return;
+    };
     let ev = OverhangEvaluator::new(&m, &OverhangOptions::default());
     let o = ev.evaluate(DVec3::Z);
     assert_close(o.overhang_mm2, 1156.0, 1e-6);
@@ -224,7 +324,9 @@ fn degenerate_inputs_do_not_panic() {
 
 #[test]
 fn evaluator_matches_naive_loop_on_bunny() {
-    let m = load("decimated/bunny_10pct.stl");
+    let Some(m) = load("decimated/bunny_10pct.stl") else {
+        return;
+    };
     let opts = OverhangOptions::default();
     let ev = OverhangEvaluator::new(&m, &opts);
     for k in 0..200 {
@@ -240,14 +342,17 @@ fn fibonacci(k: usize, n: usize) -> DVec3 {
     DVec3::new(r * phi.cos(), r * phi.sin(), z)
 }
 
-fn shapes() -> &'static [Mesh] {
-    static SHAPES: OnceLock<Vec<Mesh>> = OnceLock::new();
-    SHAPES.get_or_init(|| {
-        ["t_shape", "ramps", "jack", "arch", "mushroom", "open_box"]
-            .iter()
-            .map(|n| synthetic(n))
-            .collect()
-    })
+/// Six synthetic shapes, read once; `None` when the shared meshes are skipped.
+fn shapes() -> Option<&'static [Mesh]> {
+    static SHAPES: OnceLock<Option<Vec<Mesh>>> = OnceLock::new();
+    SHAPES
+        .get_or_init(|| {
+            ["t_shape", "ramps", "jack", "arch", "mushroom", "open_box"]
+                .iter()
+                .map(|n| synthetic(n))
+                .collect()
+        })
+        .as_deref()
 }
 
 fn unit(v: [f64; 3]) -> Option<DVec3> {
@@ -265,7 +370,8 @@ proptest! {
         angle in -3.2f64..3.2,
     ) {
         let Some(up) = unit(up) else { return Ok(()) };
-        let m = &shapes()[shape];
+        let Some(shapes) = shapes() else { return Ok(()) };
+        let m = &shapes[shape];
         let spun = rotated(m, DMat3::from_axis_angle(up, angle));
         let (a, b) = (area(m, up), area(&spun, up));
         prop_assert!((a - b).abs() <= 1e-6 * (1.0 + a), "{a} vs {b}");
@@ -279,7 +385,8 @@ proptest! {
         angle in -3.2f64..3.2,
     ) {
         let (Some(up), Some(axis)) = (unit(up), unit(axis)) else { return Ok(()) };
-        let m = &shapes()[shape];
+        let Some(shapes) = shapes() else { return Ok(()) };
+        let m = &shapes[shape];
         let rot = DMat3::from_quat(DQuat::from_axis_angle(axis, angle));
         let (a, b) = (area(m, up), area(&rotated(m, rot), rot * up));
         prop_assert!((a - b).abs() <= 1e-6 * (1.0 + a), "{a} vs {b}");
@@ -293,7 +400,8 @@ proptest! {
         tol in 0.0f64..2.0,
     ) {
         let Some(up) = unit(up) else { return Ok(()) };
-        let m = &shapes()[shape];
+        let Some(shapes) = shapes() else { return Ok(()) };
+        let m = &shapes[shape];
         let opts = OverhangOptions { critical_angle_deg: crit, bed_tolerance_mm: tol };
         let fast = OverhangEvaluator::new(m, &opts).area(up);
         prop_assert!((fast - naive_overhang(m, up, &opts)).abs() <= 1e-9);
@@ -302,7 +410,9 @@ proptest! {
 
 #[test]
 fn the_faces_flagged_one_by_one_add_up_to_the_evaluators_area() {
-    let mesh = load("decimated/bunny_10pct.stl");
+    let Some(mesh) = load("decimated/bunny_10pct.stl") else {
+        return;
+    };
     let opts = OverhangOptions::default();
     let evaluator = OverhangEvaluator::new(&mesh, &opts);
     for up in [DVec3::Z, DVec3::new(0.3, -0.5, 0.8), -DVec3::X] {

@@ -1,7 +1,7 @@
 use super::*;
 use crate::mesh::{Mesh, cuboid};
 use crate::printability::hull::hull_facets;
-use crate::printability::test_meshes::synthetic;
+use crate::test_meshes::synthetic;
 use glam::{DMat3, DQuat, DVec3};
 use proptest::prelude::*;
 
@@ -38,10 +38,10 @@ fn hemisphere(r: f64, rings: usize, segments: usize) -> Mesh {
     Mesh::new(v, f).unwrap()
 }
 
-/// The shared icosphere (r 20, centre (0, 0, 20)), read once.
-fn sphere() -> &'static Mesh {
-    static SPHERE: std::sync::OnceLock<Mesh> = std::sync::OnceLock::new();
-    SPHERE.get_or_init(|| synthetic("sphere"))
+/// The shared icosphere (r 20, centre (0, 0, 20)), read once; `None` when skipped.
+fn sphere() -> Option<&'static Mesh> {
+    static SPHERE: std::sync::OnceLock<Option<Mesh>> = std::sync::OnceLock::new();
+    SPHERE.get_or_init(|| synthetic("sphere")).as_ref()
 }
 
 fn rotated(mesh: &Mesh, rot: DMat3) -> Mesh {
@@ -155,7 +155,10 @@ fn hemisphere_rests_on_its_flat_face() {
 fn t_shape_lies_flat_on_its_side() {
     // Both "upside down on the bar" (contact 600) and "on its side" (contact 1000) have
     // no overhang; the tie goes to the larger contact.
-    let p = stable(&synthetic("t_shape"));
+    let Some(m) = synthetic("t_shape") else {
+        return;
+    };
+    let p = stable(&m);
     assert_pose_consistent(&p);
     assert!(p.overhang_mm2 < 1e-9, "{p:?}");
     assert!(parallel(p.up, DVec3::Y), "{p:?}");
@@ -164,7 +167,10 @@ fn t_shape_lies_flat_on_its_side() {
 
 #[test]
 fn open_box_prints_opening_up() {
-    let p = stable(&synthetic("open_box"));
+    let Some(m) = synthetic("open_box") else {
+        return;
+    };
+    let p = stable(&m);
     assert_pose_consistent(&p);
     assert!(p.overhang_mm2 < 1e-9, "{p:?}");
     assert!((p.up - -DVec3::Z).length() < 1e-9, "{p:?}");
@@ -173,7 +179,8 @@ fn open_box_prints_opening_up() {
 
 #[test]
 fn arch_stands_with_its_tunnel_vertical() {
-    let p = stable(&synthetic("arch"));
+    let Some(m) = synthetic("arch") else { return };
+    let p = stable(&m);
     assert_pose_consistent(&p);
     assert!(p.overhang_mm2 < 1e-9, "{p:?}");
     assert!(parallel(p.up, DVec3::Y), "{p:?}");
@@ -181,7 +188,8 @@ fn arch_stands_with_its_tunnel_vertical() {
 
 #[test]
 fn ramps_have_a_pose_without_overhang() {
-    let p = stable(&synthetic("ramps"));
+    let Some(m) = synthetic("ramps") else { return };
+    let p = stable(&m);
     assert_pose_consistent(&p);
     assert!(p.overhang_mm2 < 1e-9, "{p:?}");
     assert!(p.stable);
@@ -192,11 +200,14 @@ fn jack_needs_no_support_once_tilted() {
     // The hull facet across three arm ends has normal ∝ (±1, ±1, ±1): resting on it
     // tilts every face ≥ 45° from down, and the centre of mass lies over it. It touches
     // the bed only at three corners, so the bed contact is zero.
-    let p = stable(&synthetic("jack"));
+    let Some(jack) = synthetic("jack") else {
+        return;
+    };
+    let p = stable(&jack);
     assert_pose_consistent(&p);
     assert!(p.overhang_mm2 < 1e-9, "{p:?}");
     assert!(p.stable);
-    let q = unconstrained(&synthetic("jack"));
+    let q = unconstrained(&jack);
     assert_pose_consistent(&q);
     assert!(q.overhang_mm2 < 1e-9, "{q:?}");
 }
@@ -204,7 +215,7 @@ fn jack_needs_no_support_once_tilted() {
 #[test]
 fn unconstrained_is_never_worse_than_stable() {
     for name in ["t_shape", "ramps", "arch", "open_box", "mushroom"] {
-        let m = synthetic(name);
+        let Some(m) = synthetic(name) else { return };
         let (s, u) = (stable(&m), unconstrained(&m));
         assert_pose_consistent(&u);
         assert!(
@@ -217,7 +228,7 @@ fn unconstrained_is_never_worse_than_stable() {
 #[test]
 fn placement_rests_on_the_bed_centred() {
     for name in ["t_shape", "arch", "mushroom"] {
-        let m = synthetic(name);
+        let Some(m) = synthetic(name) else { return };
         let p = stable(&m);
         let (r, t) = place_on_bed(&m, &p);
         let mut placed = m.clone();
@@ -288,11 +299,11 @@ proptest! {
         // point, or with hull vertices 13 mm in front of a facet.
         let n = DVec3::from(n);
         prop_assume!(n.length() > 1e-3);
-        let shapes = [
+        let mut shapes = vec![
             ("box", cuboid(DVec3::ZERO, DVec3::new(10.0, 20.0, 30.0))),
             ("hemisphere", hemisphere(20.0, 12, 48)),
-            ("sphere", sphere().clone()),
         ];
+        shapes.extend(sphere().map(|m| ("sphere", m.clone())));
         for (name, mesh) in shapes {
             let plane = crate::mesh::Plane::new(mesh.aabb().unwrap().center(), n).unwrap();
             let snap = crate::mesh::snap_tolerance(&mesh);
@@ -354,16 +365,117 @@ proptest! {
         assert_pose_consistent(&p);
         // A closed convex solid always has a facet under its centre of mass.
         prop_assert!(p.stable, "{p:?}");
-        // The pruned search must agree with evaluating every stable facet in full.
-        let hull = hull_facets(m.vertices()).unwrap();
+        // The pose must rest on a facet that holds the centre of mass, and no facet
+        // that clearly holds it may have less overhang (beyond the tie tolerance), by an
+        // oracle that shares nothing with the pose search but the overhang rule.
         let (_, com) = m.volume_and_centroid();
-        let least = (0..hull.facets.len())
-            .filter(|&f| hull.support_margin(f, com) > 1e-9 * hull.diagonal)
-            .map(|f| crate::printability::overhang_area(&m, -hull.facets[f].normal, &Default::default()))
+        let diagonal = m.aabb().unwrap().diagonal();
+        let facets = oracle_facets(&m, diagonal);
+        let doubt = 1e-6 * diagonal;
+        let overhang = |n: DVec3| crate::printability::overhang_area(&m, -n, &Default::default());
+        let held: Vec<(f64, f64)> = facets
+            .iter()
+            .map(|(n, polygon)| (margin_in_polygon(*n, polygon, com), overhang(*n)))
+            .collect();
+        let least_clear = held
+            .iter()
+            .filter(|(margin, _)| *margin > doubt)
+            .map(|&(_, o)| o)
             .fold(f64::INFINITY, f64::min);
-        prop_assert!(p.overhang_mm2 <= least + 1.0 + 1e-9, "{p:?} vs {least}");
-        prop_assert!(p.overhang_mm2 >= least - 1e-9, "{p:?} vs {least}");
+        let least_possible = held
+            .iter()
+            .filter(|(margin, _)| *margin >= -doubt)
+            .map(|&(_, o)| o)
+            .fold(f64::INFINITY, f64::min);
+        prop_assert!(p.overhang_mm2 <= least_clear + 1.0 + 1e-9, "{p:?} vs {least_clear}");
+        prop_assert!(p.overhang_mm2 >= least_possible - 1e-9, "{p:?} vs {least_possible}");
+        let resting = facets
+            .iter()
+            .position(|(n, _)| (*n + p.up).length() < 1e-6);
+        prop_assert!(resting.is_some(), "{p:?} rests on no facet");
+        let (margin, _) = held[resting.unwrap()];
+        prop_assert!(margin >= -doubt, "{p:?}: the centre of mass is {margin} outside");
     }
+}
+
+/// The faces of the convex solid `m` (whose triangles all lie on its hull), each as its
+/// outward unit normal and its corners: every vertex within 1e-7 of `diagonal` of the
+/// plane of some triangle, gathered straight from the mesh without `hull_facets`.
+fn oracle_facets(m: &Mesh, diagonal: f64) -> Vec<(DVec3, Vec<DVec3>)> {
+    let tol = 1e-7 * diagonal;
+    let mut planes: Vec<(DVec3, f64)> = Vec::new();
+    for f in 0..m.face_count() {
+        let c = m.face_cross(f);
+        // Slivers have no trustworthy normal; their plane is also a bigger triangle's.
+        if c.length() <= 1e-9 * diagonal * diagonal {
+            continue;
+        }
+        let n = c.normalize();
+        let d = n.dot(m.triangle(f)[0]);
+        if !planes
+            .iter()
+            .any(|(q, e)| (n - *q).length() < 1e-6 && (d - e).abs() <= tol)
+        {
+            planes.push((n, d));
+        }
+    }
+    planes
+        .into_iter()
+        .map(|(n, d)| {
+            let corners = m
+                .vertices()
+                .iter()
+                .copied()
+                .filter(|v| (n.dot(*v) - d).abs() <= tol)
+                .collect();
+            (n, corners)
+        })
+        .collect()
+}
+
+/// Signed distance from `p`, projected along `n`, to the nearest edge of the convex hull
+/// of `corners` (which lie in a plane with normal `n`): positive inside. The hull is
+/// found by gift wrapping, the containment by the plain edge-by-edge test.
+fn margin_in_polygon(n: DVec3, corners: &[DVec3], p: DVec3) -> f64 {
+    let (u, v) = n.any_orthonormal_pair();
+    let flat = |q: DVec3| glam::DVec2::new(q.dot(u), q.dot(v));
+    let pts: Vec<glam::DVec2> = corners.iter().map(|&q| flat(q)).collect();
+    if pts.len() < 3 {
+        return f64::NEG_INFINITY;
+    }
+    // Gift wrapping, counter-clockwise in (u, v): from the leftmost point, each next
+    // corner is the one with every other point on its left.
+    let start = (0..pts.len())
+        .min_by(|&a, &b| {
+            pts[a]
+                .x
+                .total_cmp(&pts[b].x)
+                .then(pts[a].y.total_cmp(&pts[b].y))
+        })
+        .unwrap();
+    let mut hull = vec![start];
+    loop {
+        let here = pts[*hull.last().unwrap()];
+        let mut next = (start + 1) % pts.len();
+        for (k, &q) in pts.iter().enumerate() {
+            let turn = (pts[next] - here).perp_dot(q - here);
+            let farther = (q - here).length() > (pts[next] - here).length();
+            if turn < 0.0 || (turn == 0.0 && farther) {
+                next = k;
+            }
+        }
+        if next == start || hull.len() > pts.len() {
+            break;
+        }
+        hull.push(next);
+    }
+    let q = flat(p);
+    (0..hull.len())
+        .map(|k| {
+            let (a, b) = (pts[hull[k]], pts[hull[(k + 1) % hull.len()]]);
+            (b - a).perp_dot(q - a) / (b - a).length()
+        })
+        .fold(f64::INFINITY, f64::min)
 }
 
 #[test]
@@ -386,6 +498,86 @@ fn no_stable_facet_falls_back_to_the_nearest_plane() {
     assert!(!p.stable);
     // The +X, +Y and +Z faces are the nearest planes (40 mm); it rests on one of them.
     assert!([DVec3::X, DVec3::Y, DVec3::Z].contains(&-p.up), "{p:?}");
+}
+
+/// The stable pose of `mesh` as if its centre of mass were at `com`.
+fn stable_with_com(mesh: &Mesh, com: DVec3) -> Pose {
+    let eval = OverhangEvaluator::new(mesh, &OverhangOptions::default());
+    let hull = hull_facets(eval.vertices()).unwrap();
+    Search {
+        eval: &eval,
+        hull: &hull,
+        com,
+        tie: 1.0,
+        bed_tolerance: 0.2,
+        build: None,
+    }
+    .stable()
+}
+
+#[test]
+fn a_centre_of_mass_exactly_over_an_edge_is_not_stable() {
+    // A 20 × 10 × 5 box with its centre of mass put on the middle of its x = 20 face:
+    // exactly over an edge of the four faces that meet there (the 200 mm² bottom and
+    // top, the 100 mm² sides) and over the middle of the two 50 mm² ends. Every pose
+    // has no overhang, so the largest contact would win; only the ends hold it.
+    let slab = cuboid(DVec3::ZERO, DVec3::new(20.0, 10.0, 5.0));
+    let p = stable_with_com(&slab, DVec3::new(20.0, 5.0, 2.5));
+    assert_pose_consistent(&p);
+    assert!(p.stable, "{p:?}");
+    assert!(
+        parallel(p.up, DVec3::X),
+        "rests on a face it would tip off: {p:?}"
+    );
+    assert!((p.contact_area_mm2 - 50.0).abs() < 1e-9, "{p:?}");
+    // A micrometre inside the edge is stable (far beyond the rounding margin): the
+    // bottom wins on its contact.
+    let p = stable_with_com(&slab, DVec3::new(20.0 - 1e-3, 5.0, 2.5));
+    assert!(p.stable && parallel(p.up, DVec3::Z), "{p:?}");
+    assert!((p.contact_area_mm2 - 200.0).abs() < 1e-9, "{p:?}");
+}
+
+/// A lollipop on a small square foot: the convex hull of a ball of radius 10 centred
+/// at (10, 0, 30) and the foot's corners (±2, ±2, 0). Its sides are at most 34° from
+/// vertical, so standing on the foot nothing overhangs, but its centre of mass lies
+/// far beyond the foot's x = 2 edge.
+fn leaning_lollipop() -> Mesh {
+    let n = 400;
+    let mut points: Vec<DVec3> = (0..n)
+        .map(|k| {
+            let z = 1.0 - (2.0 * k as f64 + 1.0) / n as f64;
+            let r = (1.0 - z * z).sqrt();
+            let phi = k as f64 * std::f64::consts::PI * (3.0 - 5f64.sqrt());
+            DVec3::new(10.0, 0.0, 30.0) + 10.0 * DVec3::new(r * phi.cos(), r * phi.sin(), z)
+        })
+        .collect();
+    points.extend(
+        [(-2.0, -2.0), (2.0, -2.0), (2.0, 2.0), (-2.0, 2.0)].map(|(x, y)| DVec3::new(x, y, 0.0)),
+    );
+    let (v, f) = parry3d_f64::transformation::try_convex_hull(&points).unwrap();
+    Mesh::new(v, f).unwrap()
+}
+
+#[test]
+fn a_top_heavy_piece_does_not_stand_on_its_foot() {
+    let m = leaning_lollipop();
+    assert!(m.signed_volume() > 0.0);
+    // The premise: on its foot it needs no support, and it would fall over.
+    let foot = crate::printability::overhang_area(&m, DVec3::Z, &OverhangOptions::default());
+    assert_eq!(foot, 0.0);
+    let (_, com) = m.volume_and_centroid();
+    assert!(com.x > 2.0 + 1.0, "{com}");
+    let p = stable(&m);
+    assert_pose_consistent(&p);
+    assert!(p.stable, "{p:?}");
+    assert!(!parallel(p.up, DVec3::Z), "stands on its foot: {p:?}");
+    // Every pose that holds costs support beyond the tie tolerance, so the foot would
+    // win on overhang alone: balance is what rules it out.
+    assert!(p.overhang_mm2 > 1.0, "{p:?}");
+    // Without balance the foot is the answer, and the pose says it is not stable.
+    let q = unconstrained(&m);
+    assert_eq!(q.overhang_mm2, 0.0, "{q:?}");
+    assert!(!q.stable, "{q:?}");
 }
 
 fn fitting(mesh: &Mesh, build: DVec3) -> Pose {

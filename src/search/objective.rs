@@ -158,18 +158,9 @@ pub(crate) fn evaluate_all(objective: &Objective, genomes: &[CutGenome]) -> Vec<
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::mesh::{into_solid, read_stl};
     use crate::search::genome::cut_genes;
+    use crate::test_meshes::synthetic_solid as synthetic;
     use glam::DVec3;
-
-    fn synthetic(name: &str) -> Option<Mesh> {
-        let path = format!(
-            "{}/../shared/meshes/synthetic/{name}.stl",
-            env!("CARGO_MANIFEST_DIR")
-        );
-        let file = read_stl(path.as_ref()).ok()?;
-        into_solid(file.mesh).ok()
-    }
 
     fn objective(mesh: &Mesh, config: ObjectiveConfig) -> Objective {
         let frame = mesh.aabb().unwrap();
@@ -232,5 +223,32 @@ mod tests {
         config.pose.build_volume = Some(DVec3::splat(30.0));
         let obj = objective(&m, config);
         assert!(!obj.evaluate(&[]).is_feasible());
+    }
+
+    #[test]
+    fn a_cut_that_cannot_be_capped_keeps_its_error() {
+        // A box without its top: a plane through it leaves a section that never closes.
+        let cube = crate::mesh::cuboid(DVec3::ZERO, DVec3::splat(10.0));
+        let faces: Vec<[u32; 3]> = (0..cube.face_count())
+            .filter(|&f| cube.triangle(f).iter().any(|p| p.z < 10.0))
+            .map(|f| cube.faces()[f])
+            .collect();
+        assert_eq!(faces.len(), cube.face_count() - 2);
+        let open = Mesh::new(cube.vertices().to_vec(), faces).unwrap();
+        let obj = objective(&open, ObjectiveConfig::default());
+        let cut = cut_genes(DVec3::splat(5.0), DVec3::X, &open.aabb().unwrap());
+        let err = obj.score(&[cut]).unwrap_err();
+        assert!(
+            matches!(
+                err,
+                SplitError::Cap(crate::mesh::CapError::OpenChain { .. })
+            ),
+            "{err:?}"
+        );
+        let f = obj.evaluate(&[cut]);
+        assert_eq!(f.violation, BROKEN_CUT_VIOLATION);
+        assert_eq!((f.cuts, f.overhang_mm2), (1, f64::INFINITY));
+        // Uncut, the same mesh scores without error.
+        assert!(obj.score(&[]).is_ok());
     }
 }
