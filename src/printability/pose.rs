@@ -109,7 +109,9 @@ pub struct Pose {
     /// Area of the downward faces resting on the bed (within the bed tolerance) (mm²).
     pub contact_area_mm2: f64,
     /// The centre of mass lies strictly over the contact polygon (in
-    /// [`PoseMode::Unconstrained`]: over the hull of the vertices within the bed tolerance).
+    /// [`PoseMode::Unconstrained`]: over the hull of the vertices within the bed tolerance):
+    /// inside it by more than a rounding margin of 1e-9 of the piece's size. Exactly over
+    /// an edge or a corner is not stable: the slightest push tips it.
     pub stable: bool,
     /// How far the piece overshoots the build volume in this pose, as
     /// `max(w/X, d/Y, h/Z) − 1`; 0 when it fits or no build volume is set.
@@ -117,6 +119,10 @@ pub struct Pose {
 }
 
 /// The best print pose of `mesh` (see the module doc), or why there is none.
+///
+/// In [`PoseMode::Stable`] only facets with the centre of mass strictly inside them are
+/// candidates (see [`Pose::stable`]): a facet with the centre of mass exactly over one
+/// of its edges is passed over, however little overhang it would leave.
 ///
 /// In [`PoseMode::Stable`], if rounding leaves no facet with the centre of mass
 /// strictly inside it (only possible when it sits exactly over an edge, or for an
