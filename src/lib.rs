@@ -13,7 +13,6 @@
 pub mod atomic;
 pub mod daemon;
 pub mod decompose;
-pub mod glyph;
 pub mod input;
 pub mod label;
 pub mod mesh;
@@ -25,3 +24,6 @@ pub mod report;
 pub mod search;
 pub mod slicer;
 pub mod slicing;
+
+#[cfg(test)]
+pub(crate) mod test_meshes;

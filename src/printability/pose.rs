@@ -18,8 +18,8 @@
 use std::cmp::Ordering;
 
 use glam::{DMat3, DQuat, DVec2, DVec3};
-use parry3d_f64::transformation::ConvexHullError;
 
+use super::error::PoseError;
 use super::fit::{Fit, fit, yaw_rotation};
 use super::hull::{HullFacets, hull_facets, planar_hull_contains};
 use super::overhang::{Overhang, OverhangEvaluator, OverhangOptions, lowest};
@@ -94,12 +94,6 @@ impl PoseOptions {
         self.build_volume = build_volume;
         self
     }
-
-    /// Returns these options with another tie tolerance (mm²).
-    pub fn with_tie_tolerance_mm2(mut self, mm2: f64) -> Self {
-        self.tie_tolerance_mm2 = mm2;
-        self
-    }
 }
 
 /// A print pose of a piece.
@@ -115,37 +109,20 @@ pub struct Pose {
     /// Area of the downward faces resting on the bed (within the bed tolerance) (mm²).
     pub contact_area_mm2: f64,
     /// The centre of mass lies strictly over the contact polygon (in
-    /// [`PoseMode::Unconstrained`]: over the hull of the vertices within the bed tolerance).
+    /// [`PoseMode::Unconstrained`]: over the hull of the vertices within the bed tolerance):
+    /// inside it by more than a rounding margin of 1e-9 of the piece's size. Exactly over
+    /// an edge or a corner is not stable: the slightest push tips it.
     pub stable: bool,
     /// How far the piece overshoots the build volume in this pose, as
     /// `max(w/X, d/Y, h/Z) − 1`; 0 when it fits or no build volume is set.
     pub oversize: f64,
 }
 
-/// Why no pose could be found: the input is not a solid.
-#[derive(Debug, PartialEq, thiserror::Error)]
-pub enum PoseError {
-    /// The mesh has no faces with area.
-    #[error("the mesh has no faces with area")]
-    Empty,
-    /// A solid needs at least four corners.
-    #[error("the mesh uses only {points} vertices; a solid needs at least 4")]
-    TooFewPoints {
-        /// Vertices the faces use.
-        points: usize,
-    },
-    /// All vertices lie in one plane (or on a line).
-    #[error("the mesh is flat: its convex hull encloses {volume_mm3:e} mm³")]
-    Flat {
-        /// Volume of the convex hull.
-        volume_mm3: f64,
-    },
-    /// parry could not build the convex hull.
-    #[error("convex hull failed")]
-    Hull(#[from] ConvexHullError),
-}
-
 /// The best print pose of `mesh` (see the module doc), or why there is none.
+///
+/// In [`PoseMode::Stable`] only facets with the centre of mass strictly inside them are
+/// candidates (see [`Pose::stable`]): a facet with the centre of mass exactly over one
+/// of its edges is passed over, however little overhang it would leave.
 ///
 /// In [`PoseMode::Stable`], if rounding leaves no facet with the centre of mass
 /// strictly inside it (only possible when it sits exactly over an edge, or for an

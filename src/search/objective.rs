@@ -1,12 +1,14 @@
 //! The objective: how much overhang a decomposition leaves, with how many cuts, and
 //! whether its pieces are printable at all (big enough, fitting the printer).
 
-use crate::mesh::{Aabb, Mesh, snap_tolerance};
+use rayon::prelude::*;
+
+use crate::mesh::{Aabb, Mesh, SplitError, snap_tolerance};
 use crate::printability::{Pose, PoseOptions, best_pose};
 
 use super::bsp::{Applied, apply_cuts};
 use super::fitness::Fitness;
-use super::genome::{Cut, cut_plane};
+use super::genome::{Cut, CutGenome, cut_plane};
 
 /// Violation charged for a genome whose cuts could not be applied (a cap that would not
 /// close): far worse than any piece-size or build-volume shortfall.
@@ -92,28 +94,24 @@ impl Objective {
         &self.config
     }
 
-    /// The score of `genome` (hot path: used thousands of times per search).
+    /// The score of `genome` (hot path: used thousands of times per search); a genome
+    /// whose cuts cannot be applied scores as broken, worse than any other shortfall.
     pub fn evaluate(&self, genome: &[Cut]) -> Fitness {
-        self.score(genome).fitness
+        match self.score(genome) {
+            Ok(scored) => scored.fitness,
+            Err(_) => Fitness {
+                overhang_mm2: f64::INFINITY,
+                cuts: genome.len() as u32,
+                violation: BROKEN_CUT_VIOLATION,
+            },
+        }
     }
 
-    /// The score of `genome` with its pieces and their poses.
-    pub fn score(&self, genome: &[Cut]) -> Scored {
+    /// The score of `genome` with its pieces and their poses, or why its cuts could not
+    /// be applied to the mesh.
+    pub fn score(&self, genome: &[Cut]) -> Result<Scored, SplitError> {
         let planes: Vec<_> = genome.iter().map(|c| cut_plane(c, &self.frame)).collect();
-        let Applied { pieces, effective } = match apply_cuts(&self.mesh, &planes, self.snap) {
-            Ok(a) => a,
-            Err(_) => {
-                return Scored {
-                    fitness: Fitness {
-                        overhang_mm2: f64::INFINITY,
-                        cuts: genome.len() as u32,
-                        violation: BROKEN_CUT_VIOLATION,
-                    },
-                    effective: vec![true; genome.len()],
-                    pieces: Vec::new(),
-                };
-            }
-        };
+        let Applied { pieces, effective } = apply_cuts(&self.mesh, &planes, self.snap)?;
         let mut overhang = 0.0;
         let mut violation = 0.0;
         let pieces: Vec<ScoredPiece> = pieces
@@ -139,7 +137,7 @@ impl Objective {
                 }
             })
             .collect();
-        Scored {
+        Ok(Scored {
             fitness: Fitness {
                 overhang_mm2: overhang,
                 cuts: effective.iter().filter(|&&e| e).count() as u32,
@@ -147,25 +145,22 @@ impl Objective {
             },
             effective,
             pieces,
-        }
+        })
     }
+}
+
+/// Evaluates genomes in parallel, results in input order (so the archive and the
+/// selection see them in the same order however rayon schedules the work).
+pub(crate) fn evaluate_all(objective: &Objective, genomes: &[CutGenome]) -> Vec<Fitness> {
+    genomes.par_iter().map(|g| objective.evaluate(g)).collect()
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::mesh::{into_solid, read_stl};
     use crate::search::genome::cut_genes;
+    use crate::test_meshes::synthetic_solid as synthetic;
     use glam::DVec3;
-
-    fn synthetic(name: &str) -> Option<Mesh> {
-        let path = format!(
-            "{}/../shared/meshes/synthetic/{name}.stl",
-            env!("CARGO_MANIFEST_DIR")
-        );
-        let file = read_stl(path.as_ref()).ok()?;
-        into_solid(file.mesh).ok()
-    }
 
     fn objective(mesh: &Mesh, config: ObjectiveConfig) -> Objective {
         let frame = mesh.aabb().unwrap();
@@ -228,5 +223,32 @@ mod tests {
         config.pose.build_volume = Some(DVec3::splat(30.0));
         let obj = objective(&m, config);
         assert!(!obj.evaluate(&[]).is_feasible());
+    }
+
+    #[test]
+    fn a_cut_that_cannot_be_capped_keeps_its_error() {
+        // A box without its top: a plane through it leaves a section that never closes.
+        let cube = crate::mesh::cuboid(DVec3::ZERO, DVec3::splat(10.0));
+        let faces: Vec<[u32; 3]> = (0..cube.face_count())
+            .filter(|&f| cube.triangle(f).iter().any(|p| p.z < 10.0))
+            .map(|f| cube.faces()[f])
+            .collect();
+        assert_eq!(faces.len(), cube.face_count() - 2);
+        let open = Mesh::new(cube.vertices().to_vec(), faces).unwrap();
+        let obj = objective(&open, ObjectiveConfig::default());
+        let cut = cut_genes(DVec3::splat(5.0), DVec3::X, &open.aabb().unwrap());
+        let err = obj.score(&[cut]).unwrap_err();
+        assert!(
+            matches!(
+                err,
+                SplitError::Cap(crate::mesh::CapError::OpenChain { .. })
+            ),
+            "{err:?}"
+        );
+        let f = obj.evaluate(&[cut]);
+        assert_eq!(f.violation, BROKEN_CUT_VIOLATION);
+        assert_eq!((f.cuts, f.overhang_mm2), (1, f64::INFINITY));
+        // Uncut, the same mesh scores without error.
+        assert!(obj.score(&[]).is_ok());
     }
 }
