@@ -20,5 +20,6 @@ pub mod printability;
 pub mod printer;
 pub mod report;
 pub mod search;
+pub mod settings;
 pub mod slicer;
 pub mod slicing;

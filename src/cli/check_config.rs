@@ -3,8 +3,8 @@
 use std::path::PathBuf;
 
 use clap::Args;
-use cleave::daemon::config::Config;
 use cleave::search::Method;
+use cleave::settings::Config;
 
 /// Arguments of `cleave check-config`.
 #[derive(Args)]

@@ -5,10 +5,10 @@ use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 use clap::Args;
-use cleave::daemon::config::Config;
 use cleave::decompose::decompose;
 use cleave::printability::{OverhangOptions, PoseOptions};
 use cleave::report::{duration_text, read_record, record_slicing, slicing_json, write_result};
+use cleave::settings::Config;
 use cleave::slicing::{Original, Sliced, slice_result};
 use glam::DVec3;
 use serde_json::{Value, json};

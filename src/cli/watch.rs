@@ -5,7 +5,7 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 use clap::Args;
-use cleave::daemon::config::{Config, LogFormat, LogLevel};
+use cleave::settings::{Config, LogFormat, LogLevel};
 use tracing_subscriber::EnvFilter;
 
 /// Arguments of `cleave watch`.

@@ -20,12 +20,12 @@ use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Instant;
 
-use super::config::Config;
 use super::folders::{FolderError, Folders, at, free_name, move_into, write_atomic};
 use crate::decompose::decompose;
 use crate::mesh::{into_solid, parse_stl};
 use crate::report::write_result;
 use crate::search::Progress;
+use crate::settings::Config;
 
 /// The marker left once a result is in the outbox.
 const PUBLISHED: &str = ".published";
@@ -283,7 +283,7 @@ fn slice(
     mesh: &crate::mesh::Mesh,
     decompose_config: &crate::decompose::DecomposeConfig,
     config: &Config,
-    settings: &super::config::SlicerSettings,
+    settings: &crate::settings::SlicerSettings,
 ) -> Result<Slicing, String> {
     use crate::report::{piece_file, record_slicing};
     use crate::slicing::{Original, slice_result};

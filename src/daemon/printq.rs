@@ -15,12 +15,12 @@ use serde::Serialize;
 use tokio::sync::mpsc;
 use tracing::{info, warn};
 
-use super::config::PrinterSettings;
 use super::folders::{FolderError, Folders, at, move_into, write_atomic};
 use super::job::{Job, claimed_folders, file_failure};
 use super::status::Status;
 use crate::printer::transport::{self, TransportError};
 use crate::printer::{Event, Host};
+use crate::settings::PrinterSettings;
 
 /// The marker of a print that may have reached the printer.
 const STARTED: &str = ".started";

@@ -14,12 +14,12 @@ use tokio::signal::unix::{SignalKind, signal};
 use tokio::sync::mpsc;
 use tracing::{error, info, warn};
 
-use super::config::Config;
 use super::folders::{FolderError, Folders};
 use super::inbox::{Kind, Settler};
 use super::job::{self, Job, Outcome, Recovered, Slicing};
 use super::printq;
 use super::status::{Queued, Status};
+use crate::settings::Config;
 
 /// Why the daemon could not run.
 #[derive(Debug, thiserror::Error)]

@@ -1,0 +1,196 @@
+//! One validation for every source of settings: each number is checked against its
+//! constant in [`super::limits`], which the command line's flags are checked against too.
+
+use std::fmt;
+
+use super::limits::{self, Count, OutOfRange, Span};
+use super::schema::{Config, PrinterSettings, SearchSettings, SlicerSettings};
+use super::toml_errors::ConfigError;
+
+impl Config {
+    /// Checks that every value is in its key's range.
+    ///
+    /// Errors carry no location; [`Config::parse`] adds the file's.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        require(
+            !self.root.as_os_str().is_empty(),
+            "root",
+            "a folder",
+            "\"\"",
+        )?;
+        count("workers", &limits::WORKERS, self.workers)?;
+        span(
+            "settle_seconds",
+            &limits::SETTLE_SECONDS,
+            self.settle_seconds,
+        )?;
+        span(
+            "rescan_seconds",
+            &limits::RESCAN_SECONDS,
+            self.rescan_seconds,
+        )?;
+        self.search.validate()?;
+        if let Some(p) = &self.printer {
+            p.validate()?;
+            require(
+                !p.auto_print || self.slicer.is_some(),
+                "printer.auto_print",
+                "false without a [slicer] section (only sliced plates can be printed)",
+                p.auto_print,
+            )?;
+        }
+        if let Some(sl) = &self.slicer {
+            sl.validate()?;
+        }
+        Ok(())
+    }
+}
+
+impl SearchSettings {
+    /// Checks that every value is in its key's range (keys as in `[search]`).
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        count("search.seed", &limits::SEED, self.seed)?;
+        count("search.population", &limits::POPULATION, self.population)?;
+        count("search.generations", &limits::GENERATIONS, self.generations)?;
+        count("search.max_cuts", &limits::MAX_CUTS, self.max_cuts)?;
+        span("search.simplify", &limits::SIMPLIFY, self.simplify)?;
+        span(
+            "search.critical_angle_deg",
+            &limits::CRITICAL_ANGLE_DEG,
+            self.critical_angle_deg,
+        )?;
+        span(
+            "search.bed_tolerance_mm",
+            &limits::BED_TOLERANCE_MM,
+            self.bed_tolerance_mm,
+        )?;
+        span(
+            "search.min_piece_fraction",
+            &limits::MIN_PIECE_FRACTION,
+            self.min_piece_fraction,
+        )?;
+        limits::check_build_volume(self.build_volume_mm).map_err(|e| {
+            out_of_range(
+                "search.build_volume_mm",
+                e,
+                format_args!("{:?}", self.build_volume_mm),
+            )
+        })?;
+        span(
+            "search.overhang_tolerance",
+            &limits::OVERHANG_TOLERANCE,
+            self.overhang_tolerance,
+        )?;
+        Ok(())
+    }
+}
+
+impl PrinterSettings {
+    /// Checks that every value is in its key's range (keys as in `[printer]`).
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        require(
+            !self.port.as_os_str().is_empty(),
+            "printer.port",
+            "a device path",
+            "\"\"",
+        )?;
+        count("printer.baud", &limits::BAUD, self.baud)?;
+        count("printer.window", &limits::WINDOW, self.window)?;
+        count("printer.rx_buffer", &limits::RX_BUFFER, self.rx_buffer)?;
+        span(
+            "printer.ok_timeout_seconds",
+            &limits::OK_TIMEOUT_SECONDS,
+            self.ok_timeout_seconds,
+        )?;
+        Ok(())
+    }
+}
+
+impl SlicerSettings {
+    /// Checks the program, its arguments, the profile and every range (keys as in
+    /// `[slicer]`).
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        require(
+            !self.executable.as_os_str().is_empty(),
+            "slicer.executable",
+            "a program",
+            "\"\"",
+        )?;
+        if let Err(e) = crate::slicer::check_arguments(&self.arguments, self.profile.is_some()) {
+            return Err(ConfigError::OutOfRange {
+                at: None,
+                key: "slicer.arguments",
+                expected: "whole arguments, with {input} and {output} (and {config} with a \
+                           profile)"
+                    .into(),
+                found: e.to_string(),
+            });
+        }
+        span(
+            "slicer.timeout_seconds",
+            &limits::SLICER_TIMEOUT_SECONDS,
+            self.timeout_seconds,
+        )?;
+        span(
+            "slicer.plate_gap_mm",
+            &limits::PLATE_GAP_MM,
+            self.plate_gap_mm,
+        )?;
+        if let Some(profile) = &self.profile {
+            require(
+                profile.is_file(),
+                "slicer.profile",
+                "an existing PrusaSlicer .ini file",
+                profile.display(),
+            )?;
+        }
+        Ok(())
+    }
+}
+
+/// A whole number against its limit; `value` is any unsigned integer type.
+fn count<T>(key: &'static str, limit: &Count, value: T) -> Result<(), ConfigError>
+where
+    T: Copy + fmt::Display + TryInto<u64>,
+{
+    // Too large for u64 is above every limit's maximum.
+    let checked = value
+        .try_into()
+        .map_err(|_| OutOfRange::of(limit))
+        .and_then(|v| limit.check(v));
+    checked.map(drop).map_err(|e| out_of_range(key, e, value))
+}
+
+fn span(key: &'static str, limit: &Span, value: f64) -> Result<(), ConfigError> {
+    limit
+        .check(value)
+        .map(drop)
+        .map_err(|e| out_of_range(key, e, value))
+}
+
+fn out_of_range(key: &'static str, e: OutOfRange, found: impl fmt::Display) -> ConfigError {
+    ConfigError::OutOfRange {
+        at: None,
+        key,
+        expected: e.expected,
+        found: found.to_string(),
+    }
+}
+
+/// A condition that is no numeric range ("a folder", "an existing file").
+fn require(
+    ok: bool,
+    key: &'static str,
+    expected: &'static str,
+    found: impl fmt::Display,
+) -> Result<(), ConfigError> {
+    if ok {
+        return Ok(());
+    }
+    Err(ConfigError::OutOfRange {
+        at: None,
+        key,
+        expected: expected.into(),
+        found: found.to_string(),
+    })
+}
