@@ -8,15 +8,17 @@ use std::process::ExitCode;
 
 use anyhow::Context;
 use clap::Args;
+use clap::builder::TypedValueParser as _;
 use cleave::decompose::{DecomposeConfig, Decomposition, apply_genome, decompose};
 use cleave::mesh::{Mesh, into_solid, parse_stl};
 use cleave::report::{assembly_json, write_result};
 use cleave::search::{CutGenome, Method, Progress, genome_from_genes};
-use glam::DVec3;
+use cleave::settings::{SearchSettings, limits};
 use serde_json::json;
 
 use super::batch::{self, BatchOptions};
-use super::{PrintArgs, load_solid, parse_vec3, print_json};
+use super::flags::{self, Lengths};
+use super::{PrintArgs, load_solid, print_json};
 
 /// The bundled sample, so `cleave decompose` works from any folder.
 const SAMPLE: &[u8] = include_bytes!("../../samples/bunny_10pct.stl");
@@ -26,13 +28,19 @@ pub(crate) const SAMPLE_NAME: &str = "bunny_10pct.stl";
 #[derive(Args, Clone)]
 pub(crate) struct JobArgs {
     /// Fraction of the vertices the search's mesh keeps (1 = search the input as given).
-    #[arg(long, default_value_t = 0.1, value_name = "RATIO")]
+    #[arg(long, value_name = "RATIO", allow_negative_numbers = true,
+          default_value_t = SearchSettings::default().simplify,
+          value_parser = flags::number(limits::SIMPLIFY))]
     simplify: f64,
     /// The printer's build volume (mm); every piece must fit it.
-    #[arg(long, default_value = "250,210,210", value_name = "X,Y,Z", value_parser = parse_vec3)]
-    build_volume: [f64; 3],
+    #[arg(long, value_name = "X,Y,Z", allow_hyphen_values = true,
+          default_value_t = Lengths(SearchSettings::default().build_volume_mm),
+          value_parser = flags::build_volume())]
+    build_volume: Lengths,
     /// Smallest piece, as a fraction of the model's volume.
-    #[arg(long, default_value_t = 0.02, value_name = "FRACTION")]
+    #[arg(long, value_name = "FRACTION", allow_negative_numbers = true,
+          default_value_t = SearchSettings::default().min_piece_fraction,
+          value_parser = flags::number(limits::MIN_PIECE_FRACTION))]
     min_piece: f64,
     /// Do not engrave piece numbers into the cut faces.
     #[arg(long)]
@@ -53,25 +61,32 @@ pub(crate) struct JobArgs {
 }
 
 impl JobArgs {
+    /// The `[search]` settings these flags set; the search's own keep their defaults.
+    fn settings(&self) -> SearchSettings {
+        SearchSettings {
+            simplify: self.simplify,
+            build_volume_mm: self.build_volume.0,
+            min_piece_fraction: self.min_piece,
+            label_pieces: !self.no_labels,
+            critical_angle_deg: self.print.critical_angle,
+            bed_tolerance_mm: self.print.bed_tolerance,
+            ..SearchSettings::default()
+        }
+    }
+
     fn config(&self) -> anyhow::Result<DecomposeConfig> {
-        if !(self.simplify > 0.0 && self.simplify <= 1.0) {
-            anyhow::bail!("--simplify must be in (0, 1]");
-        }
-        if !(0.0..0.5).contains(&self.min_piece) {
-            anyhow::bail!("--min-piece must be in [0, 0.5)");
-        }
-        if self.build_volume.iter().any(|&x| x <= 0.0) {
-            anyhow::bail!("--build-volume must be positive");
-        }
-        let mut c = DecomposeConfig::default();
-        c.objective.pose = self
-            .print
-            .pose_options()?
-            .with_build_volume(Some(DVec3::from(self.build_volume)));
-        c.objective.min_piece_fraction = self.min_piece;
-        c.simplify = self.simplify;
-        c.label_pieces = !self.no_labels;
-        Ok(c)
+        self.config_of(&self.settings())
+    }
+
+    /// The job `settings` describe, mapped as the daemon maps its `[search]`.
+    fn config_of(&self, settings: &SearchSettings) -> anyhow::Result<DecomposeConfig> {
+        // Each flag was checked as it was parsed; this is the daemon's check of the
+        // whole, so a flag that escaped its limit cannot reach the search.
+        settings.validate()?;
+        // The seed policy is fixed: the model's bytes do not take part.
+        let mut config = settings.decompose_config(&[]);
+        config.objective.pose.mode = self.print.pose_mode();
+        Ok(config)
     }
 }
 
@@ -83,23 +98,33 @@ pub(crate) struct DecomposeArgs {
     #[arg(value_name = "MODEL")]
     models: Vec<PathBuf>,
     /// The optimiser.
-    #[arg(long, value_enum, default_value = "moga")]
+    #[arg(long, value_enum, default_value_t = MethodArg::from(SearchSettings::default().method))]
     method: MethodArg,
     /// Seed: the same seed gives the same result.
-    #[arg(long, default_value_t = 1)]
+    #[arg(long, allow_negative_numbers = true,
+          default_value_t = SearchSettings::default().seed,
+          value_parser = flags::whole::<u64>(limits::SEED))]
     seed: u64,
-    /// Most cuts a solution may have.
-    #[arg(long, default_value_t = 6, value_name = "K")]
+    /// Most cuts a solution may have (0 leaves the model uncut).
+    #[arg(long, value_name = "K", allow_negative_numbers = true,
+          default_value_t = SearchSettings::default().max_cuts,
+          value_parser = flags::whole::<usize>(limits::MAX_CUTS))]
     max_cuts: usize,
     /// Generations (NSGA-II).
-    #[arg(long, default_value_t = 50, value_name = "G")]
+    #[arg(long, value_name = "G", allow_negative_numbers = true,
+          default_value_t = SearchSettings::default().generations,
+          value_parser = flags::whole::<usize>(limits::GENERATIONS))]
     generations: usize,
     /// Population (NSGA-II).
-    #[arg(long, default_value_t = 50, value_name = "P")]
+    #[arg(long, value_name = "P", allow_negative_numbers = true,
+          default_value_t = SearchSettings::default().population,
+          value_parser = flags::whole::<usize>(limits::POPULATION))]
     population: usize,
     /// Take the fewest cuts whose overhang is within this fraction of the model's
     /// best-pose overhang of the best found.
-    #[arg(long, default_value_t = 0.05, value_name = "FRACTION")]
+    #[arg(long, value_name = "FRACTION", allow_negative_numbers = true,
+          default_value_t = SearchSettings::default().overhang_tolerance,
+          value_parser = flags::number(limits::OVERHANG_TOLERANCE))]
     overhang_tolerance: f64,
     /// CMA-ES as in the paper: each cut count started once at random, stopping when k
     /// cuts are no better than k − 1 (the default seeds, restarts and tries every k).
@@ -107,7 +132,11 @@ pub(crate) struct DecomposeArgs {
     cmaes_paper: bool,
     /// Models to decompose at once when given several (each search already uses
     /// every core).
-    #[arg(long, default_value_t = NonZeroUsize::MIN, value_name = "N")]
+    #[arg(long, value_name = "N", allow_negative_numbers = true,
+          default_value_t = NonZeroUsize::MIN,
+          // JOBS starts at 1, so the fallback is never taken.
+          value_parser = flags::whole::<usize>(limits::JOBS)
+              .map(|n| NonZeroUsize::new(n).unwrap_or(NonZeroUsize::MIN)))]
     jobs: NonZeroUsize,
     #[command(flatten)]
     job: JobArgs,
@@ -117,6 +146,24 @@ pub(crate) struct DecomposeArgs {
 enum MethodArg {
     Moga,
     Cmaes,
+}
+
+impl From<Method> for MethodArg {
+    fn from(method: Method) -> Self {
+        match method {
+            Method::Moga => MethodArg::Moga,
+            Method::Cmaes => MethodArg::Cmaes,
+        }
+    }
+}
+
+impl From<MethodArg> for Method {
+    fn from(method: MethodArg) -> Self {
+        match method {
+            MethodArg::Moga => Method::Moga,
+            MethodArg::Cmaes => Method::Cmaes,
+        }
+    }
 }
 
 /// Arguments of `cleave apply`.
@@ -180,18 +227,17 @@ pub(crate) fn run_decompose(args: DecomposeArgs) -> anyhow::Result<ExitCode> {
 }
 
 fn search_config(args: &DecomposeArgs) -> anyhow::Result<DecomposeConfig> {
-    let mut config = args.job.config()?;
-    config.search.method = match args.method {
-        MethodArg::Moga => Method::Moga,
-        MethodArg::Cmaes => Method::Cmaes,
+    let settings = SearchSettings {
+        method: args.method.into(),
+        seed: args.seed,
+        max_cuts: args.max_cuts,
+        generations: args.generations,
+        population: args.population,
+        overhang_tolerance: args.overhang_tolerance,
+        cmaes_paper: args.cmaes_paper,
+        ..args.job.settings()
     };
-    config.search.seed = args.seed;
-    config.search.max_cuts = args.max_cuts.clamp(1, 32);
-    config.search.generations = args.generations;
-    config.search.population = args.population.max(4);
-    config.overhang_tolerance = args.overhang_tolerance.max(0.0);
-    config.search.cmaes_seeded = !args.cmaes_paper;
-    Ok(config)
+    args.job.config_of(&settings)
 }
 
 fn run_single(

@@ -23,7 +23,7 @@ pub(crate) struct InspectArgs {
 }
 
 pub(crate) fn run(args: InspectArgs) -> anyhow::Result<()> {
-    let opts = args.print.pose_options()?;
+    let opts = args.print.pose_options();
     let file = read_stl(&args.model)?;
     let topo = topology(&file.mesh);
     let volume = file.mesh.signed_volume();

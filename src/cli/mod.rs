@@ -5,6 +5,7 @@ mod bench;
 mod check_config;
 mod cut;
 mod decompose;
+mod flags;
 mod inspect;
 mod orient;
 mod print;
@@ -20,6 +21,7 @@ use anyhow::Context;
 use clap::{Args, Parser, Subcommand};
 use cleave::mesh::{Mesh, read_stl};
 use cleave::printability::{OverhangOptions, PoseMode, PoseOptions};
+use cleave::settings::{SearchSettings, limits};
 
 /// Cut hard-to-print models into pieces that print without support material.
 #[derive(Parser)]
@@ -61,10 +63,14 @@ enum Command {
 #[derive(Args, Clone, Debug)]
 pub(crate) struct PrintArgs {
     /// Faces steeper than this many degrees from vertical, facing down, overhang.
-    #[arg(long, default_value_t = 45.0, value_name = "DEG")]
+    #[arg(long, value_name = "DEG", allow_negative_numbers = true,
+          default_value_t = SearchSettings::default().critical_angle_deg,
+          value_parser = flags::number(limits::CRITICAL_ANGLE_DEG))]
     critical_angle: f64,
     /// Faces within this height of the lowest point rest on the bed (mm).
-    #[arg(long, default_value_t = 0.2, value_name = "MM")]
+    #[arg(long, value_name = "MM", allow_negative_numbers = true,
+          default_value_t = SearchSettings::default().bed_tolerance_mm,
+          value_parser = flags::number(limits::BED_TOLERANCE_MM))]
     bed_tolerance: f64,
     /// Allow any build direction, even one the part cannot stand in (comparison only).
     #[arg(long)]
@@ -72,24 +78,22 @@ pub(crate) struct PrintArgs {
 }
 
 impl PrintArgs {
-    fn pose_options(&self) -> anyhow::Result<PoseOptions> {
-        if !(self.critical_angle > 0.0 && self.critical_angle < 90.0) {
-            anyhow::bail!("--critical-angle must be between 0 and 90 degrees");
-        }
-        if !(self.bed_tolerance >= 0.0 && self.bed_tolerance.is_finite()) {
-            anyhow::bail!("--bed-tolerance must be a non-negative length");
-        }
-        let overhang = OverhangOptions::default()
-            .with_critical_angle_deg(self.critical_angle)
-            .with_bed_tolerance_mm(self.bed_tolerance);
-        let mode = if self.unconstrained {
+    fn pose_mode(&self) -> PoseMode {
+        if self.unconstrained {
             PoseMode::Unconstrained
         } else {
             PoseMode::Stable
-        };
-        Ok(PoseOptions::default()
+        }
+    }
+
+    /// The pose options of `inspect` and `orient` (no build volume).
+    fn pose_options(&self) -> PoseOptions {
+        let overhang = OverhangOptions::default()
+            .with_critical_angle_deg(self.critical_angle)
+            .with_bed_tolerance_mm(self.bed_tolerance);
+        PoseOptions::default()
             .with_overhang(overhang)
-            .with_mode(mode))
+            .with_mode(self.pose_mode())
     }
 }
 

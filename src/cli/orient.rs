@@ -29,7 +29,7 @@ pub(crate) struct OrientArgs {
 }
 
 pub(crate) fn run(args: OrientArgs) -> anyhow::Result<()> {
-    let opts = args.print.pose_options()?;
+    let opts = args.print.pose_options();
     if args.output.exists() && !args.force {
         anyhow::bail!(
             "{} already exists (pass --force to replace it)",

@@ -5,8 +5,10 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 use clap::Args;
-use cleave::settings::{Config, LogFormat, LogLevel};
+use cleave::settings::{Config, LogFormat, LogLevel, limits};
 use tracing_subscriber::EnvFilter;
+
+use super::flags;
 
 /// Arguments of `cleave watch`.
 #[derive(Args)]
@@ -19,7 +21,8 @@ pub(crate) struct WatchArgs {
     #[arg(long, value_name = "DIR")]
     root: Option<PathBuf>,
     /// Jobs run at once; overrides `workers` in the configuration.
-    #[arg(long, value_name = "N")]
+    #[arg(long, value_name = "N", allow_negative_numbers = true,
+          value_parser = flags::whole::<usize>(limits::WORKERS))]
     workers: Option<usize>,
 }
 

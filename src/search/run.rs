@@ -82,6 +82,15 @@ pub fn search(
     config: &SearchConfig,
     progress: &mut dyn FnMut(Progress),
 ) -> Outcome {
+    if config.max_cuts == 0 {
+        // No cut allowed: the uncut model is the whole front, whatever the method.
+        let mut archive = Archive::default();
+        archive.offer(&Vec::new(), objective.evaluate(&[]));
+        return Outcome {
+            front: archive.front(),
+            evaluations: 1,
+        };
+    }
     match config.method {
         Method::Moga => moga(objective, config, progress),
         Method::Cmaes => super::cmaes_run::cmaes(objective, config, progress),
