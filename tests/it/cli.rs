@@ -292,3 +292,169 @@ fn negative_coordinates_are_accepted() {
         .assert()
         .success();
 }
+
+/// Runs `cleave ARGS`, which must be refused as bad usage; returns the first line.
+fn usage_error(args: &[&str]) -> String {
+    let out = cleave().args(args).assert().code(2);
+    assert!(out.get_output().stdout.is_empty(), "{args:?}");
+    let err = String::from_utf8(out.get_output().stderr.clone()).unwrap();
+    assert!(!err.contains("panicked"), "{err}");
+    // clap's hint for a value that looks like a flag would make `-1` a model path.
+    assert!(!err.contains("-- -"), "{args:?}: {err}");
+    err.lines().next().unwrap_or_default().to_string()
+}
+
+#[test]
+fn out_of_range_flags_exit_2_naming_flag_range_and_value() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("out");
+    let out = out.to_str().unwrap();
+    let model = sample();
+    let model = model.to_str().unwrap();
+    let cases: &[(&[&str], &str)] = &[
+        (
+            &["decompose", "--max-cuts", "100"],
+            "--max-cuts must be between 0 and 32 (got 100)",
+        ),
+        (
+            &["decompose", "--max-cuts", "-1"],
+            "--max-cuts must be between 0 and 32 (got -1)",
+        ),
+        (
+            &["decompose", "--population", "1"],
+            "--population must be between 4 and 10000 (got 1)",
+        ),
+        (
+            &["decompose", "--generations", "100001"],
+            "--generations must be between 0 and 100000 (got 100001)",
+        ),
+        (
+            &["decompose", "--seed", "-1"],
+            "--seed must be between 0 and 18446744073709551615 (got -1)",
+        ),
+        (
+            &["decompose", "--simplify", "-0.5"],
+            "--simplify must be in (0, 1] (got -0.5)",
+        ),
+        (
+            &["decompose", "--simplify", "2"],
+            "--simplify must be in (0, 1] (got 2)",
+        ),
+        (
+            &["decompose", "--min-piece", "1.5"],
+            "--min-piece must be in [0, 0.5) (got 1.5)",
+        ),
+        (
+            &["decompose", "--critical-angle", "200"],
+            "--critical-angle must be strictly between 0 and 90 degrees (got 200)",
+        ),
+        (
+            &["decompose", "--bed-tolerance", "-1"],
+            "--bed-tolerance must be between 0 and 10 mm (got -1)",
+        ),
+        (
+            &["decompose", "--overhang-tolerance", "-0.1"],
+            "--overhang-tolerance must be between 0 and 1 (got -0.1)",
+        ),
+        (
+            &["decompose", "--build-volume", "250,0,210"],
+            "--build-volume must be three lengths, each in (0, 10000] mm (got 250,0,210)",
+        ),
+        (
+            &["decompose", "--jobs", "0"],
+            "--jobs must be between 1 and 64 (got 0)",
+        ),
+        (
+            &[
+                "apply",
+                model,
+                "--genome",
+                "0.5,0.5,0.5,0.5,0.5",
+                "--simplify",
+                "0",
+            ],
+            "--simplify must be in (0, 1] (got 0)",
+        ),
+        (
+            &["inspect", model, "--critical-angle", "90"],
+            "--critical-angle must be strictly between 0 and 90 degrees (got 90)",
+        ),
+        (
+            &["watch", "--root", out, "--workers", "0"],
+            "--workers must be between 1 and 64 (got 0)",
+        ),
+    ];
+    for (args, message) in cases {
+        // Given an --out, the refusal must come before anything is written.
+        let with_out: Vec<&str> = match args[0] {
+            "decompose" | "apply" => [*args, &["--out", out]].concat(),
+            _ => args.to_vec(),
+        };
+        assert_eq!(
+            usage_error(&with_out),
+            format!("error: {message}"),
+            "{args:?}"
+        );
+        assert!(!Path::new(out).exists(), "{args:?} wrote {out}");
+    }
+}
+
+#[test]
+fn max_cuts_0_leaves_the_model_uncut_with_every_other_setting_at_its_default() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = cleave()
+        .args(["decompose", "--max-cuts", "0", "--json", "--out"])
+        .arg(dir.path())
+        .assert()
+        .success();
+    let v = json_of(&out.get_output().stdout);
+    assert_eq!(v["cuts"].as_array().unwrap().len(), 0, "{v}");
+    assert_eq!(v["pieces"].as_array().unwrap().len(), 1);
+    assert_eq!(v["pareto"].as_array().unwrap().len(), 1);
+    // The uncut model is the only candidate: one evaluation, no search.
+    assert_eq!(v["evaluations"], 1);
+    assert_eq!(v["feasible"], true);
+    let piece = dir.path().join("bunny_10pct/pieces/bunny_10pct-01.stl");
+    let volume = read_stl(&piece).unwrap().mesh.signed_volume();
+    let source = v["source"]["volume_mm3"].as_f64().unwrap();
+    assert!(
+        (volume - source).abs() < 1e-3 * source,
+        "{volume} vs {source}"
+    );
+
+    // The flags' defaults are the settings' defaults (and so the daemon's).
+    let d = cleave::settings::SearchSettings::default();
+    let s = &v["settings"];
+    assert_eq!(v["method"], "moga");
+    assert_eq!(v["seed"], d.seed);
+    assert_eq!(s["max_cuts"], 0);
+    assert_eq!(s["population"], d.population);
+    assert_eq!(s["generations"], d.generations);
+    assert_eq!(s["cmaes_seeded"], !d.cmaes_paper);
+    assert_eq!(s["simplify"], d.simplify);
+    assert_eq!(s["critical_angle_deg"], d.critical_angle_deg);
+    assert_eq!(s["bed_tolerance_mm"], d.bed_tolerance_mm);
+    assert_eq!(s["min_piece_fraction"], d.min_piece_fraction);
+    assert_eq!(s["overhang_tolerance"], d.overhang_tolerance);
+    assert_eq!(s["label_pieces"], d.label_pieces);
+    let volume: Vec<f64> = serde_json::from_value(s["build_volume_mm"].clone()).unwrap();
+    assert_eq!(volume, d.build_volume_mm);
+
+    // CMA-ES, which otherwise runs once per cut count from 1, does not cut either.
+    let out = cleave()
+        .args([
+            "decompose",
+            "--method",
+            "cmaes",
+            "--max-cuts",
+            "0",
+            "--json",
+            "--out",
+        ])
+        .arg(dir.path().join("cmaes"))
+        .assert()
+        .success();
+    let v = json_of(&out.get_output().stdout);
+    assert_eq!(v["cuts"].as_array().unwrap().len(), 0, "{v}");
+    assert_eq!(v["evaluations"], 1);
+}
