@@ -22,6 +22,7 @@ pub mod printability;
 pub mod printer;
 pub mod report;
 pub mod search;
+pub mod settings;
 pub mod slicer;
 pub mod slicing;
 

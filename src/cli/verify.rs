@@ -5,11 +5,11 @@ use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 use clap::Args;
-use cleave::daemon::config::{Config, SlicerSettings};
 use cleave::names::result_name_of;
 use cleave::pipeline::{self, PipelineError, Request, SliceOutcome, SliceWith, Source};
 use cleave::printability::{OverhangOptions, PoseOptions};
 use cleave::report::{duration_text, read_record, record_slicing, slicing_json};
+use cleave::settings::{Config, SlicerSettings};
 use cleave::slicing::{Original, Sliced, slice_result};
 use glam::DVec3;
 use serde_json::{Value, json};

@@ -22,10 +22,10 @@ use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Instant;
 
-use super::config::Config;
 use super::folders::{FolderError, Folders, at, free_name, move_into, write_atomic};
 use crate::pipeline::{self, Event, PipelineError, Request, SliceOutcome, SliceWith, Source};
 use crate::search::Progress;
+use crate::settings::Config;
 
 /// The marker left once a result is in the outbox.
 const PUBLISHED: &str = ".published";

@@ -14,13 +14,13 @@ use tokio::signal::unix::{SignalKind, signal};
 use tokio::sync::mpsc;
 use tracing::{error, info, warn};
 
-use super::config::Config;
 use super::folders::{FolderError, Folders};
 use super::inbox::{Kind, Settler};
 use super::job::{self, Job, JobError, Outcome, Recovered};
 use crate::pipeline::SliceOutcome;
 use super::printq;
 use super::status::{Queued, Status};
+use crate::settings::Config;
 
 /// Why the daemon could not run.
 #[derive(Debug, thiserror::Error)]
