@@ -175,7 +175,7 @@ fn slice_new(
             required: true,
         }),
         replace: args.force,
-        max_input_bytes: cleave::input::DEFAULT_MAX_INPUT_BYTES,
+        max_input_bytes: config.max_input_bytes(),
     };
     let published = pipeline::run(&request, &mut |e| reporter.event(e));
     reporter.clear();

@@ -244,7 +244,7 @@ pub fn run(
             required: false,
         }),
         replace: true,
-        max_input_bytes: crate::input::DEFAULT_MAX_INPUT_BYTES,
+        max_input_bytes: config.max_input_bytes(),
     };
     let published = pipeline::run(&request, &mut |e| {
         if let Event::Search(p) = e {

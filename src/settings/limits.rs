@@ -180,6 +180,10 @@ pub const SETTLE_SECONDS: Span = Span::closed(0.0, 3600.0).of(" seconds");
 /// (and a zero period panics the timer); above a day it is no safety net.
 pub const RESCAN_SECONDS: Span = Span::closed(0.1, 86_400.0).of(" seconds");
 
+/// Largest model file the daemon reads (MB). A printable model is rarely above a few
+/// hundred MB; 64 GB is beyond any machine's memory for one job.
+pub const MAX_INPUT_MB: Count = Count::new(1, 65_536).of(" MB");
+
 /// Seed of the search: any 64-bit value.
 pub const SEED: Count = Count::new(0, u64::MAX);
 /// Individuals per generation: NSGA-II needs a few to select from; beyond 10,000 a

@@ -35,6 +35,8 @@ pub struct Config {
     pub settle_seconds: f64,
     /// Time between full rescans of the inbox, for filesystems that drop events (s).
     pub rescan_seconds: f64,
+    /// A larger model file fails at once, unread ([`limits::MAX_INPUT_MB`]; MB).
+    pub max_input_mb: u64,
     /// How each model is decomposed.
     pub search: SearchSettings,
     /// What is logged, and how.
@@ -172,6 +174,7 @@ impl Default for Config {
             settle_seconds: 2.0,
             // Only a safety net: events find files at once where they work.
             rescan_seconds: 30.0,
+            max_input_mb: crate::input::DEFAULT_MAX_INPUT_BYTES >> 20,
             search: SearchSettings::default(),
             log: LogSettings::default(),
             printer: None,
@@ -362,6 +365,11 @@ impl Config {
     /// Time between full rescans of the inbox.
     pub fn rescan(&self) -> Duration {
         seconds(self.rescan_seconds)
+    }
+
+    /// The largest model file read (bytes).
+    pub fn max_input_bytes(&self) -> u64 {
+        self.max_input_mb.saturating_mul(1 << 20)
     }
 }
 

@@ -29,6 +29,7 @@ impl Config {
             &limits::RESCAN_SECONDS,
             self.rescan_seconds,
         )?;
+        count("max_input_mb", &limits::MAX_INPUT_MB, self.max_input_mb)?;
         self.search.validate()?;
         if let Some(p) = &self.printer {
             p.validate()?;
