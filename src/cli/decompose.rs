@@ -48,17 +48,9 @@ pub(crate) struct JobArgs {
     /// Do not engrave piece numbers into the cut faces.
     #[arg(long)]
     no_labels: bool,
-    /// Folder for the result (`DIR/<model>/`); `decompose` uses `out` when not given,
-    /// `apply` then writes nothing and only reports the objective.
-    #[arg(long, value_name = "DIR")]
-    out: Option<PathBuf>,
     /// Replace an existing result folder.
     #[arg(long)]
     force: bool,
-    /// Print assembly.json on stdout instead of a summary (`decompose` on several
-    /// models: one JSON object a line for each, then a summary object).
-    #[arg(long)]
-    json: bool,
     #[command(flatten)]
     print: PrintArgs,
 }
@@ -141,6 +133,13 @@ pub(crate) struct DecomposeArgs {
           value_parser = flags::whole::<usize>(limits::JOBS)
               .map(|n| NonZeroUsize::new(n).unwrap_or(NonZeroUsize::MIN)))]
     jobs: NonZeroUsize,
+    /// Folder for the results (`DIR/<model>/`).
+    #[arg(long, value_name = "DIR", default_value = "out")]
+    out: PathBuf,
+    /// Print assembly.json on stdout instead of a summary (on several models: one JSON
+    /// object a line for each, then a summary object).
+    #[arg(long)]
+    json: bool,
     #[command(flatten)]
     job: JobArgs,
 }
@@ -188,6 +187,13 @@ pub(crate) struct ApplyArgs {
     /// Which solution of `--from`'s front (0 = fewest cuts).
     #[arg(long, value_name = "K")]
     solution: Option<usize>,
+    /// Write the pieces to `DIR/<model>/`; without it nothing is written and only the
+    /// objective is reported.
+    #[arg(long, value_name = "DIR")]
+    out: Option<PathBuf>,
+    /// Print assembly.json (with --out) or the objective on stdout as JSON.
+    #[arg(long)]
+    json: bool,
     #[command(flatten)]
     job: JobArgs,
 }
@@ -213,9 +219,9 @@ pub(crate) fn run_decompose(args: DecomposeArgs) -> anyhow::Result<ExitCode> {
         paths => {
             let inputs = batch::collect_inputs(paths)?;
             let opts = BatchOptions {
-                out: args.job.out.clone().unwrap_or_else(|| PathBuf::from("out")),
+                out: args.out.clone(),
                 force: args.job.force,
-                json: args.job.json,
+                json: args.json,
                 jobs: args.jobs,
             };
             Ok(batch::run(&inputs, &config, &opts))
@@ -253,8 +259,8 @@ fn run_single(
         ),
     };
     let name = result_name_of(&path);
-    let out = args.job.out.clone().unwrap_or_else(|| PathBuf::from("out"));
-    let mut reporter = Reporter::new(path.display().to_string(), args.job.json);
+    let out = args.out.clone();
+    let mut reporter = Reporter::new(path.display().to_string(), args.json);
     let request = Request {
         source,
         out: &out,
@@ -278,7 +284,14 @@ fn run_single(
         ),
         Err(e) => return Err(anyhow::Error::new(e).context(path.display().to_string())),
     };
-    finish(&args.job, &path, &name, &published.dir, &published.decomposition, &config)
+    finish(
+        args.json,
+        &path,
+        &name,
+        &published.dir,
+        &published.decomposition,
+        &config,
+    )
 }
 
 pub(crate) fn run_apply(args: ApplyArgs) -> anyhow::Result<()> {
@@ -290,16 +303,16 @@ pub(crate) fn run_apply(args: ApplyArgs) -> anyhow::Result<()> {
     };
     let (mesh, path) = load(Some(&args.model))?;
     let name = result_name_of(&path);
-    if let Some(out) = &args.job.out {
+    if let Some(out) = &args.out {
         refuse_existing(out, args.job.force, &name)?;
     }
     let d = apply_genome(&mesh, &genome, &config).with_context(|| path.display().to_string())?;
-    match &args.job.out {
+    match &args.out {
         Some(out) => {
             let dir = write_result(out, &name, &path, &d, &config, args.job.force)?;
-            finish(&args.job, &path, &name, &dir, &d, &config)
+            finish(args.json, &path, &name, &dir, &d, &config)
         }
-        None if args.job.json => print_json(&objective_json(&d)),
+        None if args.json => print_json(&objective_json(&d)),
         None => {
             println!(
                 "{} cut{}, {} piece{}, overhang {:.1} mm²{}",
@@ -327,14 +340,14 @@ fn refuse_existing(out: &Path, force: bool, name: &str) -> anyhow::Result<()> {
 }
 
 fn finish(
-    job: &JobArgs,
+    json: bool,
     path: &Path,
     name: &str,
     dir: &Path,
     d: &Decomposition,
     config: &DecomposeConfig,
 ) -> anyhow::Result<()> {
-    if job.json {
+    if json {
         return print_json(&assembly_json(d, name, path, config));
     }
     let best = d.source.overhang_best_pose_mm2;

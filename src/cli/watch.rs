@@ -3,7 +3,6 @@
 use std::io::IsTerminal;
 use std::path::PathBuf;
 
-use anyhow::Context;
 use clap::Args;
 use cleave::settings::{Config, LogFormat, LogLevel, limits};
 use tracing_subscriber::EnvFilter;
@@ -40,12 +39,13 @@ pub(crate) fn run(args: WatchArgs) -> anyhow::Result<()> {
     }
     config.validate()?;
     init_logging(config.log.level, config.log.format)?;
-    cleave::daemon::service::run(config).context("the daemon stopped")?;
+    // Its errors name the folder or file at fault; a prefix would only lengthen them.
+    cleave::daemon::service::run(config)?;
     Ok(())
 }
 
-/// Human-readable lines with colour on a terminal; plain lines without timestamps
-/// otherwise, since journald (or whatever collects them) stamps each line itself.
+/// Human-readable lines with colour on a terminal; plain lines otherwise, stamped with
+/// the time unless journald collects them (it stamps each line itself).
 fn init_logging(level: LogLevel, format: LogFormat) -> anyhow::Result<()> {
     // CLEAVE_LOG (a tracing filter such as `debug`) overrides the configured level.
     let level: tracing::Level = level.into();
@@ -60,10 +60,14 @@ fn init_logging(level: LogLevel, format: LogFormat) -> anyhow::Result<()> {
         .with_env_filter(filter)
         .with_writer(std::io::stderr)
         .with_target(false);
+    // systemd sets JOURNAL_STREAM for a service whose output goes to the journal.
+    let journald = std::env::var_os("JOURNAL_STREAM").is_some();
     let result = if human {
         builder.try_init()
-    } else {
+    } else if journald {
         builder.with_ansi(false).without_time().try_init()
+    } else {
+        builder.with_ansi(false).try_init()
     };
     result.map_err(|e| anyhow::anyhow!("cannot start logging: {e}"))
 }

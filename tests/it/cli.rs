@@ -458,3 +458,22 @@ fn max_cuts_0_leaves_the_model_uncut_with_every_other_setting_at_its_default() {
     assert_eq!(v["cuts"].as_array().unwrap().len(), 0, "{v}");
     assert_eq!(v["evaluations"], 1);
 }
+
+#[test]
+fn apply_help_speaks_of_apply() {
+    let out = Command::new(env!("CARGO_BIN_EXE_cleave"))
+        .args(["apply", "--help"])
+        .output()
+        .unwrap();
+    assert!(out.status.success());
+    let help = String::from_utf8_lossy(&out.stdout);
+    let out_flag = help
+        .split("--out <DIR>")
+        .nth(1)
+        .unwrap_or_default()
+        .split("--")
+        .next()
+        .unwrap_or_default();
+    assert!(out_flag.contains("nothing is written"), "{help}");
+    assert!(!help.contains("`decompose`"), "{help}");
+}

@@ -70,6 +70,8 @@ impl Daemon {
             .arg("--config")
             .arg(self.root.join("cleave.toml"))
             .env("CLEAVE_LOG", "info")
+            // As from a shell, even when the tests themselves run under systemd.
+            .env_remove("JOURNAL_STREAM")
             .envs(self.env.iter().map(|(k, v)| (k, v)))
             .stdout(Stdio::null())
             .stderr(log)

@@ -67,6 +67,12 @@ fn a_second_daemon_on_the_same_root_refuses_to_start() {
         "{err}"
     );
     assert_eq!(err.trim().lines().count(), 1, "{err}");
+    // Not under journald, each log line carries its time.
+    let first = d.log().lines().next().unwrap_or_default().to_owned();
+    assert!(
+        first.starts_with("20") && first.contains('T'),
+        "no timestamp: {first}"
+    );
     // The first one still works.
     std::fs::write(d.dir("inbox").join("cube.stl"), cube_stl(10.0)).unwrap();
     d.wait_for("the cube", Duration::from_secs(60), |d| {
