@@ -11,9 +11,11 @@ use crate::decompose::{DecomposeConfig, DecomposeError, Decomposition, decompose
 use crate::input::{InputError, parse_model, read_bytes};
 use crate::mesh::Mesh;
 use crate::report::{ReportError, piece_file, record_slicing, write_files};
-use crate::search::Progress;
 use crate::slicer::Slicer;
 use crate::slicing::{Original, Sliced, SlicingError, SlicingOptions, slice_result};
+
+/// How far a search has got, as [`Event::Search`] reports it.
+pub use crate::search::Progress;
 
 /// Where a model comes from.
 #[derive(Clone, Copy, Debug)]

@@ -24,7 +24,7 @@ use std::time::Instant;
 
 use super::folders::{FolderError, Folders, at, free_name, move_into, write_atomic};
 use crate::pipeline::{self, Event, PipelineError, Request, SliceOutcome, SliceWith, Source};
-use crate::search::Progress;
+use crate::pipeline::Progress;
 use crate::settings::Config;
 
 /// The marker left once a result is in the outbox.

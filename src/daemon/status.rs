@@ -7,7 +7,7 @@ use serde::Serialize;
 
 use super::folders::{FolderError, write_atomic};
 use super::job::Done;
-use crate::search::Progress;
+use crate::pipeline::Progress;
 
 /// Finished and failed jobs kept in the file (the logs keep all).
 const HISTORY: usize = 100;
