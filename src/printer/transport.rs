@@ -1,10 +1,11 @@
 //! The serial port under the protocol: opening it, cutting what arrives into lines,
 //! and driving a [`Host`] with real time until the job (or the handshake) ends.
 
+use std::collections::VecDeque;
 use std::path::Path;
 use std::time::{Duration, Instant};
 
-use tokio::io::{AsyncReadExt, AsyncWriteExt};
+use tokio::io::{AsyncRead, AsyncReadExt, AsyncWrite, AsyncWriteExt};
 use tokio::sync::mpsc;
 use tokio_serial::{SerialPortBuilderExt, SerialStream};
 
@@ -108,38 +109,27 @@ pub struct Finished {
 /// Connects over `port` and, with `job`, streams it to the end: returns when every
 /// line and the final M400 were acknowledged (or at once after the handshake without
 /// a job). `on_event` sees every event; `control` pauses, resumes and cancels.
-pub async fn run(
-    port: SerialStream,
+///
+/// `port` is anything that reads and writes bytes: the serial port [`open`] gives, or
+/// one end of `tokio::io::duplex` in a test. It is owned here and dropped before `run`
+/// returns, so the device is closed and free for the next opener at once: nothing is
+/// left reading it behind the caller's back.
+pub async fn run<P>(
+    port: P,
     mut host: Host,
     job: Option<&str>,
     mut control: mpsc::UnboundedReceiver<Control>,
     on_event: &mut (dyn FnMut(&Event) + Send),
-) -> Result<Finished, TransportError> {
-    let (mut reader, mut writer) = tokio::io::split(port);
-    let (line_tx, mut lines) = mpsc::unbounded_channel::<Result<String, String>>();
-    let read_task = tokio::spawn(async move {
-        let mut splitter = LineSplitter::default();
-        let mut buf = vec![0u8; 4096];
-        loop {
-            match reader.read(&mut buf).await {
-                Ok(0) => {
-                    let _ = line_tx.send(Err("the port closed (end of file)".into()));
-                    return;
-                }
-                Ok(n) => {
-                    for line in splitter.push(&buf[..n]) {
-                        if line_tx.send(Ok(line)).is_err() {
-                            return;
-                        }
-                    }
-                }
-                Err(e) => {
-                    let _ = line_tx.send(Err(format!("read failed: {e}")));
-                    return;
-                }
-            }
-        }
-    });
+) -> Result<Finished, TransportError>
+where
+    P: AsyncRead + AsyncWrite + Unpin,
+{
+    let mut port = port;
+    let mut splitter = LineSplitter::default();
+    let mut buf = vec![0u8; 4096];
+    // Lines read but not yet given to the host: one per turn of the loop, so each
+    // line's consequences go out before the next is looked at.
+    let mut received: VecDeque<String> = VecDeque::new();
     host.connect(Instant::now());
     let mut job_started: Option<Instant> = None;
     let mut acked = 0;
@@ -147,12 +137,12 @@ pub async fn run(
     let result = loop {
         // Everything that may go out now, then every event it caused.
         while let Some(bytes) = host.poll_transmit(Instant::now()) {
-            if let Err(e) = writer.write_all(&bytes).await {
+            if let Err(e) = port.write_all(&bytes).await {
                 host.disconnected(&format!("write failed: {e}"));
                 break;
             }
         }
-        let _ = writer.flush().await;
+        let _ = port.flush().await;
         let mut outcome = None;
         let mut any = false;
         while let Some(event) = host.poll_event() {
@@ -189,12 +179,17 @@ pub async fn run(
         if any {
             continue;
         }
+        if let Some(line) = received.pop_front() {
+            host.receive_line(&line, Instant::now());
+            continue;
+        }
         let deadline = host.poll_timeout();
+        // Reading is cancel-safe: a branch that loses the race has read nothing.
         tokio::select! {
-            line = lines.recv() => match line {
-                Some(Ok(line)) => host.receive_line(&line, Instant::now()),
-                Some(Err(why)) => host.disconnected(&why),
-                None => host.disconnected("the reader stopped"),
+            read = port.read(&mut buf) => match read {
+                Ok(0) => host.disconnected("the port closed (end of file)"),
+                Ok(n) => received.extend(splitter.push(&buf[..n])),
+                Err(e) => host.disconnected(&format!("read failed: {e}")),
             },
             c = control.recv(), if control_open => match c {
                 Some(Control::Pause) => host.pause(),
@@ -208,10 +203,10 @@ pub async fn run(
     };
     // An emergency stop's last bytes must still reach the printer.
     while let Some(bytes) = host.poll_transmit(Instant::now()) {
-        let _ = writer.write_all(&bytes).await;
+        let _ = port.write_all(&bytes).await;
     }
-    let _ = writer.flush().await;
-    read_task.abort();
+    let _ = port.flush().await;
+    drop(port);
     result.map(|()| Finished {
         firmware: host.firmware().clone(),
         lines: acked,
@@ -238,27 +233,37 @@ mod tests {
         assert_eq!(s.push(b"\nok\n\n"), ["ok T:20", "ok"]);
     }
 
-    #[tokio::test]
-    async fn a_job_streams_over_a_pseudo_terminal_pair() {
-        // A tiny firmware on the other end: ok to everything, start first.
-        let (host_end, mut printer_end) = SerialStream::pair().unwrap();
-        let printer = tokio::spawn(async move {
-            printer_end.write_all(b"start\n").await.unwrap();
-            let mut splitter = LineSplitter::default();
-            let mut buf = [0u8; 256];
-            let mut seen = Vec::new();
-            while seen.last().map(String::as_str) != Some("M400") {
-                let n = printer_end.read(&mut buf).await.unwrap();
-                for line in splitter.push(&buf[..n]) {
-                    let command = line
-                        .split_once(' ')
-                        .map(|(_, c)| c.split('*').next().unwrap().to_owned());
-                    seen.push(command.unwrap_or(line));
-                    printer_end.write_all(b"ok\n").await.unwrap();
-                }
+    /// A firmware on the far end of `port`: `start`, then `ok` to every line, until
+    /// M400; returns the commands it saw and whether the host then closed the link.
+    async fn ok_to_everything<P: AsyncRead + AsyncWrite + Unpin>(
+        mut port: P,
+    ) -> (Vec<String>, bool) {
+        port.write_all(b"start\n").await.unwrap();
+        let mut splitter = LineSplitter::default();
+        let mut buf = [0u8; 256];
+        let mut seen = Vec::new();
+        while seen.last().map(String::as_str) != Some("M400") {
+            let n = port.read(&mut buf).await.unwrap();
+            assert_ne!(n, 0, "the host hung up early");
+            for line in splitter.push(&buf[..n]) {
+                let command = line
+                    .split_once(' ')
+                    .map(|(_, c)| c.split('*').next().unwrap().to_owned());
+                seen.push(command.unwrap_or(line));
+                port.write_all(b"ok\n").await.unwrap();
             }
-            seen
-        });
+        }
+        // Silent from here on: only the host letting go of its end ends this read.
+        let closed = tokio::time::timeout(Duration::from_secs(30), port.read(&mut buf))
+            .await
+            .is_ok_and(|r| r.is_ok_and(|n| n == 0));
+        (seen, closed)
+    }
+
+    #[tokio::test]
+    async fn any_byte_stream_carries_a_job_and_is_let_go_when_run_returns() {
+        let (host_end, printer_end) = tokio::io::duplex(64);
+        let printer = tokio::spawn(ok_to_everything(printer_end));
         let (_tx, rx) = mpsc::unbounded_channel();
         let done = run(
             host_end,
@@ -270,7 +275,27 @@ mod tests {
         .await
         .unwrap();
         assert_eq!(done.lines, 3);
-        let seen = printer.await.unwrap();
+        let (seen, closed) = printer.await.unwrap();
+        assert_eq!(seen, ["M110 N0", "M115", "G28", "G1 X5", "M400"]);
+        assert!(closed, "the host still holds its end after run returned");
+    }
+
+    #[tokio::test]
+    async fn a_job_streams_over_a_pseudo_terminal_pair() {
+        let (host_end, printer_end) = SerialStream::pair().unwrap();
+        let printer = tokio::spawn(ok_to_everything(printer_end));
+        let (_tx, rx) = mpsc::unbounded_channel();
+        let done = run(
+            host_end,
+            Host::new(Default::default()),
+            Some("G28\nG1 X5\n"),
+            rx,
+            &mut |_| {},
+        )
+        .await
+        .unwrap();
+        assert_eq!(done.lines, 3);
+        let (seen, _) = printer.await.unwrap();
         assert_eq!(seen, ["M110 N0", "M115", "G28", "G1 X5", "M400"]);
     }
 }

@@ -10,7 +10,7 @@ use cleave::printer::{Abort, Host, HostConfig};
 use proptest::prelude::*;
 use tokio::sync::mpsc;
 
-use crate::printer_sim::{Faults, Flavor, Sim, SimConfig};
+use crate::printer_sim::{Faults, Flavor, Sim, SimConfig, default_capabilities};
 
 /// Relative moves, so the final position proves every move ran exactly once.
 fn job(lines: usize) -> (String, Vec<String>) {
@@ -220,6 +220,164 @@ fn lost_acknowledgements_are_recovered_by_the_ok_timeout() {
     stream(&sim, quick_host(1), &text).unwrap();
     assert_exactly_once(&sim, &want);
     assert!(start.elapsed() < Duration::from_secs(30));
+}
+
+/// A Marlin that sends nothing after its last `ok`: no temperature autoreport (so the
+/// host sends no M155) and no busy lines. A reader left waiting on the port would wait
+/// forever.
+fn silent_after_last_ok() -> Sim {
+    let capabilities = default_capabilities()
+        .into_iter()
+        .filter(|(c, _)| c != "AUTOREPORT_TEMP")
+        .collect();
+    Sim::start(SimConfig {
+        capabilities,
+        ..SimConfig::new(Flavor::Marlin)
+    })
+}
+
+// See: issue 18, "back-to-back prints fail".
+#[test]
+fn r18_the_port_is_free_again_as_soon_as_a_print_ends() {
+    let sim = silent_after_last_ok();
+    let (text, want) = job(20);
+    let runtime = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .unwrap();
+    runtime.block_on(async {
+        for print in 1..=2 {
+            // Opened with nothing in between: no await, so no chance for a task left
+            // behind by the last print to run and let go of the port.
+            let port = transport::open(sim.path(), 115_200)
+                .unwrap_or_else(|e| panic!("print {print}: {e}; sim log: {:?}", sim.log()));
+            let (_tx, rx) = mpsc::unbounded_channel();
+            let mut ignore = |_: &cleave::printer::Event| {};
+            let run = transport::run(port, Host::new(quick_host(1)), Some(&text), rx, &mut ignore);
+            tokio::time::timeout(Duration::from_secs(60), run)
+                .await
+                .expect("the print hung")
+                .unwrap_or_else(|e| panic!("print {print}: {e}; sim log: {:?}", sim.log()));
+            assert_eq!(
+                sim.sent().last().map(String::as_str),
+                Some("ok"),
+                "the firmware's last word is the ok"
+            );
+        }
+    });
+    let mut twice = want.clone();
+    twice.extend(want);
+    assert_eq!(sim.job(), twice);
+}
+
+/// `cleave watch` on its own root with the printer on `port`; killed when dropped.
+struct Watch {
+    root: tempfile::TempDir,
+    child: std::process::Child,
+}
+
+impl Watch {
+    fn start(port: &std::path::Path, printer: &str) -> Watch {
+        let root = tempfile::tempdir().unwrap();
+        let config = root.path().join("cleave.toml");
+        std::fs::write(
+            &config,
+            format!(
+                "root = {:?}\nsettle_seconds = 0.3\n[printer]\nport = {:?}\n{printer}",
+                root.path().display().to_string(),
+                port.display().to_string()
+            ),
+        )
+        .unwrap();
+        let log = std::fs::File::create(root.path().join("daemon.log")).unwrap();
+        let child = Command::new(env!("CARGO_BIN_EXE_cleave"))
+            .arg("watch")
+            .arg("--config")
+            .arg(&config)
+            .env("CLEAVE_LOG", "info")
+            .stdout(std::process::Stdio::null())
+            .stderr(log)
+            .spawn()
+            .unwrap();
+        let w = Watch { root, child };
+        w.wait_for("the daemon to start", |w| w.path("status.json").exists());
+        w
+    }
+
+    fn path(&self, sub: &str) -> std::path::PathBuf {
+        self.root.path().join(sub)
+    }
+
+    fn names(&self, sub: &str) -> Vec<String> {
+        let mut v: Vec<String> = std::fs::read_dir(self.path(sub))
+            .map(|r| {
+                r.flatten()
+                    .map(|e| e.file_name().to_string_lossy().into_owned())
+                    .collect()
+            })
+            .unwrap_or_default();
+        v.sort();
+        v
+    }
+
+    /// Polls until `done` holds; a generous limit, since only a hang should reach it.
+    fn wait_for(&self, what: &str, done: impl Fn(&Watch) -> bool) {
+        let start = Instant::now();
+        while !done(self) {
+            assert!(
+                start.elapsed() < Duration::from_secs(60),
+                "timed out waiting for {what}; done {:?} failed {:?}\nlog:\n{}",
+                self.names("done"),
+                self.names("failed"),
+                std::fs::read_to_string(self.path("daemon.log")).unwrap_or_default()
+            );
+            std::thread::sleep(Duration::from_millis(50));
+        }
+    }
+}
+
+impl Drop for Watch {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+// See: issue 18: with no bed confirmation the second of two files failed at once,
+// "cannot open PORT: Unable to acquire exclusive lock on serial port".
+#[test]
+fn r18_the_daemon_prints_two_files_back_to_back() {
+    let sim = silent_after_last_ok();
+    let w = Watch::start(sim.path(), "confirm_bed_clear = false\n");
+    let (a, want_a) = job(30);
+    let (b, want_b) = job(31);
+    // One into place before the other, so the order is known.
+    std::fs::write(w.path("inbox/a.gcode.part"), &a).unwrap();
+    std::fs::write(w.path("inbox/b.gcode.part"), &b).unwrap();
+    std::fs::rename(w.path("inbox/a.gcode.part"), w.path("inbox/a.gcode")).unwrap();
+    std::fs::rename(w.path("inbox/b.gcode.part"), w.path("inbox/b.gcode")).unwrap();
+    // Hidden names in failed/ are notes still being written.
+    let failed = |w: &Watch| -> Vec<String> {
+        w.names("failed")
+            .into_iter()
+            .filter(|n| !n.starts_with('.'))
+            .collect()
+    };
+    w.wait_for("both prints", |w| {
+        w.names("done").len() == 2 || !failed(w).is_empty()
+    });
+    assert_eq!(
+        failed(&w),
+        Vec::<String>::new(),
+        "{}",
+        std::fs::read_to_string(w.path("daemon.log")).unwrap_or_default()
+    );
+    assert_eq!(w.names("done"), ["a.gcode", "b.gcode"]);
+    let ran = sim.job();
+    assert!(
+        ran == [want_a.clone(), want_b.clone()].concat() || ran == [want_b, want_a].concat(),
+        "each file's lines once, file after file: {ran:?}"
+    );
 }
 
 fn cleave(args: &[&str]) -> std::process::Output {
