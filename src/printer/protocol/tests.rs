@@ -1,5 +1,7 @@
 //! Scripted conversations: one test (at least) per rule of the host protocol.
 
+use std::time::Duration;
+
 use super::*;
 use crate::printer::gcode::checksum;
 use proptest::prelude::*;
@@ -236,6 +238,87 @@ fn requests_caused_by_lines_already_in_flight_are_ignored() {
     // Now the replayed lines are acknowledged one by one and the job goes on.
     host.receive_line("ok", now);
     assert_eq!(sent(&mut host, now), [line(6, "G1 X4")]);
+}
+
+#[test]
+fn the_count_of_expected_duplicate_requests_ends_with_the_replay() {
+    let mut clock = Clock::new();
+    let config = HostConfig { window: 4, ..cfg() };
+    let mut host = connected(config, &[], &clock);
+    let now = clock.now();
+    host.start_job(&job_lines(8)).unwrap(); // lines 2..=9, M400 is 10
+    assert_eq!(sent(&mut host, now).len(), 4);
+    // Line 2 corrupted; Marlin flushed 3, 4 and 5 from its buffer, so the three
+    // duplicate requests the host expects never come.
+    host.receive_line("Error:checksum mismatch, Last Line: 1", now);
+    host.receive_line("Resend: 2", now);
+    host.receive_line("ok", now);
+    assert_eq!(sent(&mut host, now).len(), 4, "2..=5 replayed");
+    for n in 6..=9 {
+        host.receive_line("ok", now);
+        assert_eq!(sent(&mut host, now), [line(n, &format!("G1 X{}", n - 2))]);
+    }
+    // The oks of 6..=9 are lost; the probe finds a printer that has them all.
+    let t = clock.advance(Duration::from_secs(10));
+    host.handle_timeout(t);
+    assert_eq!(sent(&mut host, t), [line(9, "G1 X7")]);
+    host.receive_line(
+        "Error:Line Number is not Last Line Number+1, Last Line: 9",
+        t,
+    );
+    host.receive_line("Resend: 10", t);
+    host.receive_line("ok", t);
+    assert_eq!(sent(&mut host, t), [line(10, "M400")]);
+    // The M400 arrives corrupted: this request is the printer's own, not a leftover
+    // of the first replay, and must be answered.
+    host.receive_line("Error:checksum mismatch, Last Line: 9", t);
+    host.receive_line("Resend: 10", t);
+    host.receive_line("ok", t);
+    assert_eq!(
+        sent(&mut host, t),
+        [line(10, "M400")],
+        "the request was taken for a duplicate"
+    );
+    host.receive_line("ok", t);
+    assert!(events(&mut host).contains(&Event::Finished));
+}
+
+#[test]
+fn a_reset_forgets_the_duplicate_requests_expected_before_it() {
+    let mut clock = Clock::new();
+    let config = HostConfig { window: 4, ..cfg() };
+    let mut host = connected(config, &[], &clock);
+    let now = clock.now();
+    host.start_job(&job_lines(8)).unwrap();
+    assert_eq!(sent(&mut host, now).len(), 4);
+    // Three duplicate requests expected, then the board resets before they come.
+    host.receive_line("Resend: 2", now);
+    host.receive_line("ok", now);
+    assert_eq!(sent(&mut host, now).len(), 4);
+    host.receive_line("start", now);
+    assert_eq!(sent(&mut host, now), ["N0 M110 N0*125"]);
+    host.receive_line("ok", now);
+    assert_eq!(sent(&mut host, now), [line(1, "M115")]);
+    host.receive_line("ok", now);
+    events(&mut host);
+    host.start_job(&job_lines(6)).unwrap(); // lines 2..=7, M400 is 8
+    assert_eq!(sent(&mut host, now).len(), 4);
+    // The oks of 2..=5 are lost; the probe finds a printer that has them all.
+    let t = clock.advance(Duration::from_secs(10));
+    host.handle_timeout(t);
+    assert_eq!(sent(&mut host, t), [line(5, "G1 X3")]);
+    host.receive_line("Resend: 6", t);
+    host.receive_line("ok", t);
+    assert_eq!(sent(&mut host, t).len(), 3, "6, 7 and the M400");
+    // Line 6 corrupted (7 and 8 flushed): the printer's own request, to be answered.
+    host.receive_line("Error:checksum mismatch, Last Line: 5", t);
+    host.receive_line("Resend: 6", t);
+    host.receive_line("ok", t);
+    assert_eq!(
+        sent(&mut host, t),
+        [line(6, "G1 X4"), line(7, "G1 X5"), line(8, "M400")],
+        "the request was taken for a duplicate from before the reset"
+    );
 }
 
 #[test]
