@@ -79,6 +79,9 @@ pub struct PrintFailed {
 
 /// Finds the prints an earlier run left in `print/`: started ones fail (returned
 /// `true`: the bed may not be clear), the others come back in order.
+///
+/// After an interrupted print a bed-cleared confirmation already there is dropped: it
+/// was given before the print that is now on the bed, so only a new one counts.
 pub fn recover(folders: &Folders) -> Result<(Vec<Job>, bool), FolderError> {
     let mut again = Vec::new();
     let mut bed_in_use = false;
@@ -97,6 +100,15 @@ pub fn recover(folders: &Folders) -> Result<(Vec<Job>, bool), FolderError> {
             bed_in_use = true;
         } else {
             again.push(job);
+        }
+    }
+    if bed_in_use {
+        match std::fs::remove_file(folders.bed_cleared()) {
+            Ok(()) => {
+                warn!("a bed-cleared confirmation from before the interrupted print was dropped")
+            }
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+            Err(e) => return Err(at(&folders.bed_cleared())(e)),
         }
     }
     Ok((again, bed_in_use))
@@ -231,5 +243,75 @@ async fn print_one(
         Ok(done) => Ok(done.lines),
         Err(TransportError::Cancelled) => Err("cancelled".into()),
         Err(e) => Err(e.to_string()),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A daemon root with these prints claimed in `print/`, oldest first; `started`
+    /// marks which had begun.
+    fn root_with(prints: &[(&str, bool)]) -> (tempfile::TempDir, Folders) {
+        let dir = tempfile::tempdir().unwrap();
+        let folders = Folders::new(dir.path());
+        folders.create().unwrap();
+        for (i, (name, started)) in prints.iter().enumerate() {
+            let job = folders.print.join(format!("0000{i}-job"));
+            std::fs::create_dir(&job).unwrap();
+            std::fs::write(job.join(name), format!("G1 X{i}\n")).unwrap();
+            if *started {
+                std::fs::write(job.join(STARTED), b"").unwrap();
+            }
+        }
+        (dir, folders)
+    }
+
+    #[test]
+    fn unstarted_prints_come_back_in_the_order_they_were_claimed() {
+        let (_dir, folders) =
+            root_with(&[("c.gcode", false), ("a.gcode", false), ("b.gcode", false)]);
+        write_atomic(&folders.bed_cleared(), b"").unwrap();
+        let (again, bed_in_use) = recover(&folders).unwrap();
+        let names: Vec<&str> = again.iter().map(|j| j.name.as_str()).collect();
+        assert_eq!(names, ["c.gcode", "a.gcode", "b.gcode"]);
+        assert!(!bed_in_use);
+        assert!(
+            again.iter().all(|j| j.input().is_file()),
+            "left in place to print"
+        );
+        assert!(
+            folders.bed_cleared().exists(),
+            "nothing was interrupted: the operator's word stands"
+        );
+    }
+
+    #[test]
+    fn a_started_print_fails_and_a_confirmation_from_before_it_is_dropped() {
+        let (_dir, folders) = root_with(&[("a.gcode", true), ("b.gcode", false)]);
+        // Given while `a` was printing: it does not cover what `a` left on the bed.
+        write_atomic(&folders.bed_cleared(), b"").unwrap();
+        let (again, bed_in_use) = recover(&folders).unwrap();
+        assert!(bed_in_use);
+        assert_eq!(again.len(), 1);
+        assert_eq!(again[0].name, "b.gcode");
+        assert!(
+            !folders.bed_cleared().exists(),
+            "the stale confirmation is gone"
+        );
+        assert!(folders.failed.join("a.gcode").is_file());
+        let note = std::fs::read_to_string(folders.failed.join("a.gcode.error.txt")).unwrap();
+        assert!(note.contains("partly done"), "{note}");
+        let left: Vec<_> = std::fs::read_dir(&folders.print).unwrap().collect();
+        assert_eq!(left.len(), 1, "only b's folder is left");
+    }
+
+    #[test]
+    fn an_empty_print_folder_is_removed() {
+        let (_dir, folders) = root_with(&[]);
+        std::fs::create_dir(folders.print.join("00000-empty")).unwrap();
+        let (again, bed_in_use) = recover(&folders).unwrap();
+        assert!(again.is_empty() && !bed_in_use);
+        assert_eq!(std::fs::read_dir(&folders.print).unwrap().count(), 0);
     }
 }
