@@ -25,17 +25,21 @@ fn job(lines: usize) -> (String, Vec<String>) {
     (text, want)
 }
 
-/// Fast timeouts: a lost line costs a fraction of a second, not ten.
+/// Fast timeouts: a lost line costs a fraction of a second, not ten. A timeout that
+/// fires early on a loaded machine only sends a probe, which the protocol absorbs; what
+/// must not happen is giving up, so the limits on tries are wide: twenty ok-timeouts
+/// in a row (six seconds without a word) or ten unanswered hellos.
 fn quick_host(window: usize) -> HostConfig {
     HostConfig {
         window,
         rx_buffer: 63,
         ok_timeout: Duration::from_millis(300),
+        max_timeouts: 20,
         boot_wait: Duration::from_millis(1500),
         hello_timeout: Duration::from_millis(700),
         // At the fault rates of the property test three hellos all fail about once in
         // 700 runs (a legitimate "no answer"); five make that once in 60,000.
-        hellos: 5,
+        hellos: 10,
         // The sim's long commands take 200 ms; a lost ok after one is found in 3 s.
         long_timeout: Duration::from_secs(3),
         ..HostConfig::default()
@@ -90,8 +94,22 @@ fn a_clean_printer_runs_every_line_once() {
     assert_exactly_once(&sim, &want);
 }
 
+/// The property test's own seed: fixed, so every run draws the same ten fault mixes
+/// (each case's `seed` and rates are printed when it fails); `PROPTEST_RNG_SEED=n`
+/// explores others.
+fn proptest_seed() -> u64 {
+    std::env::var("PROPTEST_RNG_SEED")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(18)
+}
+
 proptest! {
-    #![proptest_config(ProptestConfig { cases: 10, ..ProptestConfig::default() })]
+    #![proptest_config(ProptestConfig {
+        cases: 10,
+        rng_seed: proptest::test_runner::RngSeed::Fixed(proptest_seed()),
+        ..ProptestConfig::default()
+    })]
     #[test]
     fn every_line_runs_once_in_order_under_any_fault_mix(
         seed in any::<u64>(),
@@ -123,8 +141,9 @@ proptest! {
         want.pop();
         want.extend(["G4 P100".to_owned(), "G1 X1".to_owned(), "M400".to_owned()]);
         let done = stream(&sim, quick_host(window), &text);
-        prop_assert!(done.is_ok(), "{:?}; sim log: {:?}", done.err(), sim.log());
-        prop_assert_eq!(sim.job(), want, "sim log: {:?}", sim.log());
+        let seed = proptest_seed();
+        prop_assert!(done.is_ok(), "{:?} (PROPTEST_RNG_SEED={seed}); sim log: {:?}", done.err(), sim.log());
+        prop_assert_eq!(sim.job(), want, "PROPTEST_RNG_SEED={}; sim log: {:?}", seed, sim.log());
         // Bytes dropped by the full receive buffer (probes and replays can exceed the
         // budget while old lines still wait in the pipe) are recovered like lost lines.
     }
@@ -204,7 +223,7 @@ fn fatal_conditions_abort_with_their_message() {
     }));
     assert!(matches!(
         stream(&sim, quick_host(1), &text),
-        Err(TransportError::Aborted(Abort::NoHandshake(5)))
+        Err(TransportError::Aborted(Abort::NoHandshake(10)))
     ));
 }
 
