@@ -320,6 +320,132 @@ mod tests {
         );
     }
 
+    /// A slicer stand-in that starts a child writing nowhere (so no pipe betrays it),
+    /// records the child's pid in `pidfile`, then runs `rest`.
+    fn with_child(pidfile: &Path, rest: &str) -> Vec<OsString> {
+        let script = format!(
+            "sleep 30 >/dev/null 2>&1 </dev/null & echo $! > '{}'; {rest}",
+            pidfile.display()
+        );
+        vec![OsString::from("-c"), OsString::from(script)]
+    }
+
+    /// The pid the stand-in wrote, once it is there.
+    fn child_pid(pidfile: &Path) -> i32 {
+        let start = Instant::now();
+        loop {
+            if let Some(pid) = std::fs::read_to_string(pidfile)
+                .ok()
+                .and_then(|s| s.trim().parse().ok())
+            {
+                return pid;
+            }
+            assert!(start.elapsed() < Duration::from_secs(20), "no pid written");
+            std::thread::sleep(Duration::from_millis(10));
+        }
+    }
+
+    /// Waits (a generous while: a signal takes effect soon, not at once) for `pid` to be
+    /// gone or a zombie, and says whether it went.
+    fn gone(pid: i32) -> bool {
+        let start = Instant::now();
+        while start.elapsed() < Duration::from_secs(5) {
+            match std::fs::read_to_string(format!("/proc/{pid}/stat")) {
+                Err(_) => return true,
+                // The state follows the command name in parentheses.
+                Ok(stat)
+                    if stat
+                        .rsplit(')')
+                        .next()
+                        .is_some_and(|r| r.trim_start().starts_with('Z')) =>
+                {
+                    return true;
+                }
+                Ok(_) => std::thread::sleep(Duration::from_millis(20)),
+            }
+        }
+        false
+    }
+
+    #[test]
+    fn a_timed_out_slicers_children_are_killed_with_it() {
+        let dir = tempfile::tempdir().unwrap();
+        let pidfile = dir.path().join("child.pid");
+        let sh = Path::new("/bin/sh");
+        let result = run(
+            sh,
+            &with_child(&pidfile, "sleep 30"),
+            Duration::from_millis(500),
+        );
+        assert!(matches!(result, Err(SliceError::TimedOut(_))), "{result:?}");
+        let pid = child_pid(&pidfile);
+        assert!(gone(pid), "the slicer's child {pid} outlived the timeout");
+    }
+
+    #[test]
+    fn a_child_left_behind_by_a_slicer_that_finished_is_killed() {
+        let dir = tempfile::tempdir().unwrap();
+        let pidfile = dir.path().join("child.pid");
+        let sh = Path::new("/bin/sh");
+        run(sh, &with_child(&pidfile, "exit 0"), Duration::from_secs(20)).unwrap();
+        let pid = child_pid(&pidfile);
+        assert!(gone(pid), "the slicer's child {pid} is still running");
+    }
+
+    /// The name of this test, for running it alone in a process of its own.
+    const STOP_ALL_TEST: &str =
+        "slicer::run::tests::stop_all_kills_every_running_slicer_and_its_children";
+
+    #[test]
+    fn stop_all_kills_every_running_slicer_and_its_children() {
+        // stop_all kills every slicer of its process, so the real test runs alone in
+        // a process of its own, where it cannot hit the slicers of other tests.
+        if std::env::var_os("CLEAVE_TEST_STOP_ALL").is_none() {
+            let out = Command::new(std::env::current_exe().unwrap())
+                .args(["--exact", STOP_ALL_TEST, "--nocapture", "--test-threads=1"])
+                .env("CLEAVE_TEST_STOP_ALL", "1")
+                .output()
+                .unwrap();
+            let text = String::from_utf8_lossy(&out.stdout) + String::from_utf8_lossy(&out.stderr);
+            assert!(out.status.success() && text.contains("1 passed"), "{text}");
+            return;
+        }
+        let dir = tempfile::tempdir().unwrap();
+        let pidfiles: Vec<_> = (0..2)
+            .map(|i| dir.path().join(format!("{i}.pid")))
+            .collect();
+        let slicers: Vec<_> = pidfiles
+            .iter()
+            .map(|f| {
+                let args = with_child(f, "wait");
+                std::thread::spawn(move || {
+                    run(Path::new("/bin/sh"), &args, Duration::from_secs(60))
+                })
+            })
+            .collect();
+        let pids: Vec<i32> = pidfiles.iter().map(|f| child_pid(f)).collect();
+        let start = Instant::now();
+        stop_all();
+        for slicer in slicers {
+            let result = slicer.join().unwrap();
+            assert!(
+                matches!(result, Err(SliceError::Killed { signal: 9, .. })),
+                "{result:?}"
+            );
+        }
+        assert!(
+            start.elapsed() < Duration::from_secs(20),
+            "the slicers ran on"
+        );
+        for pid in pids {
+            assert!(gone(pid), "a slicer's child {pid} outlived stop_all");
+        }
+        assert!(
+            RUNNING.lock().unwrap().is_empty(),
+            "stopped slicers are forgotten"
+        );
+    }
+
     #[test]
     fn a_flood_of_output_neither_blocks_nor_grows_without_bound() {
         let sh = Path::new("/bin/sh");

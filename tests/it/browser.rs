@@ -125,6 +125,17 @@ pub fn check_page(browser: &Path, html: &Path) -> Result<PageCheck, String> {
 
 /// `check_page` with its own time limit, so the timeout itself can be tested quickly.
 fn check_page_within(browser: &Path, html: &Path, timeout: Duration) -> Result<PageCheck, String> {
+    check_page_watched(browser, html, timeout, &mut None)
+}
+
+/// `check_page_within` that also tells the browser's process group (set once it
+/// started), so a test can check that nothing of it is left.
+fn check_page_watched(
+    browser: &Path,
+    html: &Path,
+    timeout: Duration,
+    group: &mut Option<u32>,
+) -> Result<PageCheck, String> {
     let html = html
         .canonicalize()
         .map_err(|e| format!("cannot open {}: {e}", html.display()))?;
@@ -133,6 +144,7 @@ fn check_page_within(browser: &Path, html: &Path, timeout: Duration) -> Result<P
     }
     let url = file_url(&html);
     let mut cdp = Cdp::launch(browser, timeout)?;
+    *group = Some(cdp.child.id());
 
     // A fresh target rather than the startup tab: its id is known and nothing ran in it yet.
     let target = cdp.call(None, "Target.createTarget", json!({ "url": "about:blank" }))?;
@@ -754,13 +766,73 @@ fn hung_page_times_out_and_the_browser_is_killed() {
     // Spinning in a script blocks the load event for good.
     std::fs::write(&html, "<p>spin</p><script>for (;;) {}</script>").unwrap();
     let start = Instant::now();
-    let err = check_page_within(&browser, &html, Duration::from_secs(3)).unwrap_err();
+    let mut group = None;
+    let err = check_page_watched(&browser, &html, Duration::from_secs(3), &mut group).unwrap_err();
     assert!(err.contains("timed out"), "{err}");
     assert!(
         start.elapsed() < Duration::from_secs(10),
         "took {:?}",
         start.elapsed()
     );
+    let group = group.expect("the browser started");
+    // A kill takes effect soon, not at once: give the group a few seconds to empty.
+    let start = Instant::now();
+    let mut left = living_in_group(group);
+    while !left.is_empty() && start.elapsed() < Duration::from_secs(5) {
+        thread::sleep(Duration::from_millis(50));
+        left = living_in_group(group);
+    }
+    assert!(
+        left.is_empty(),
+        "still running from the browser's group: {left:?}"
+    );
+}
+
+#[test]
+fn a_browser_that_never_answers_is_killed_with_its_children() {
+    // Chromium quits by itself when its pipe closes; a browser that does not (hung,
+    // or one that started helpers of its own) must still be gone when the check ends.
+    let dir = tempfile::tempdir().unwrap();
+    let fake = dir.path().join("deaf-browser");
+    std::fs::write(&fake, "#!/bin/sh\nsleep 300 &\nsleep 300\n").unwrap();
+    std::fs::set_permissions(&fake, std::fs::Permissions::from_mode(0o755)).unwrap();
+    let html = dir.path().join("page.html");
+    std::fs::write(&html, "<p>hello</p>").unwrap();
+    let mut group = None;
+    let err = check_page_watched(&fake, &html, Duration::from_secs(2), &mut group).unwrap_err();
+    assert!(err.contains("timed out"), "{err}");
+    let group = group.expect("the browser started");
+    let start = Instant::now();
+    let mut left = living_in_group(group);
+    while !left.is_empty() && start.elapsed() < Duration::from_secs(5) {
+        thread::sleep(Duration::from_millis(50));
+        left = living_in_group(group);
+    }
+    assert!(
+        left.is_empty(),
+        "still running from the browser's group: {left:?}"
+    );
+}
+
+/// The processes of group `group` that are not zombies, as `pid command`.
+fn living_in_group(group: u32) -> Vec<String> {
+    let Ok(entries) = std::fs::read_dir("/proc") else {
+        return Vec::new();
+    };
+    entries
+        .flatten()
+        .filter_map(|e| {
+            let pid: u32 = e.file_name().to_str()?.parse().ok()?;
+            let stat = std::fs::read_to_string(e.path().join("stat")).ok()?;
+            // `pid (comm) state ppid pgrp …`: the command may hold spaces, not `)`.
+            let (head, rest) = stat.rsplit_once(')')?;
+            let mut fields = rest.split_whitespace();
+            let state = fields.next()?;
+            let pgrp: u32 = fields.nth(1)?.parse().ok()?;
+            let command = head.split_once('(')?.1;
+            (pgrp == group && state != "Z").then(|| format!("{pid} {command}"))
+        })
+        .collect()
 }
 
 #[test]

@@ -25,3 +25,5 @@ mod printer_sim;
 mod sheet;
 /// Real PrusaSlicer: `cleave verify`, support saved, failing slicers, drop to printer.
 mod slicer;
+/// The systemd unit: hardening keys, `systemd-analyze verify`.
+mod systemd;

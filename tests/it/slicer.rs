@@ -262,6 +262,8 @@ fn a_failing_slicer_leaves_the_result_whole_and_says_which_piece() {
     // The output path follows `--output`.
     let half = "out=''; while [ $# -gt 0 ]; do [ \"$1\" = --output ] && out=\"$2\"; shift; done\n\
                 printf 'G1 X1 Y1 E1\\n' > \"$out\"";
+    // Where the slow slicer writes its child's pid, to check the child went with it.
+    let slow_child = tmp.path().join("slow-child.pid");
     let cases = [
         (
             "abort",
@@ -280,7 +282,10 @@ fn a_failing_slicer_leaves_the_result_whole_and_says_which_piece() {
         (
             // Like PrusaSlicer, it writes `<output>.tmp` first; a child keeps running.
             "slow",
-            format!("{help}{half}\nprintf x > \"$out.tmp\"\n(sleep 30) &\nsleep 30"),
+            format!(
+                "{help}{half}\nprintf x > \"$out.tmp\"\n(sleep 30) &\necho $! > '{}'\nsleep 30",
+                slow_child.display()
+            ),
             "longer than 1 s",
         ),
     ];
@@ -324,6 +329,14 @@ fn a_failing_slicer_leaves_the_result_whole_and_says_which_piece() {
         assert!(r["slicing"]["reason"].as_str().unwrap().contains(expected));
         let html = std::fs::read_to_string(dir.join("assembly.html")).unwrap();
         assert!(html.contains("Slicing failed"), "{name}");
+        if name == "slow" {
+            let pid = std::fs::read_to_string(&slow_child).unwrap();
+            assert!(
+                process_gone(pid.trim().parse().unwrap()),
+                "the timed-out slicer's child {} is still running",
+                pid.trim()
+            );
+        }
     }
     let out = cleave(&[
         "verify",
@@ -500,4 +513,25 @@ fn verify_finds_the_bundled_sample_that_decompose_cut() {
     ]);
     let err = String::from_utf8_lossy(&failed.stderr);
     assert!(err.contains("is not installed"), "{err}");
+}
+
+/// Whether `pid` is gone (or a zombie) within a few seconds: a kill takes effect soon,
+/// not at once.
+fn process_gone(pid: u32) -> bool {
+    let start = std::time::Instant::now();
+    while start.elapsed() < std::time::Duration::from_secs(5) {
+        let Ok(stat) = std::fs::read_to_string(format!("/proc/{pid}/stat")) else {
+            return true;
+        };
+        // The state follows the command name in parentheses.
+        if stat
+            .rsplit(')')
+            .next()
+            .is_some_and(|r| r.trim_start().starts_with('Z'))
+        {
+            return true;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    false
 }
