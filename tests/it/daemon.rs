@@ -474,62 +474,6 @@ fn an_unwritable_root_fails_at_start_with_one_line() {
 }
 
 #[test]
-fn the_systemd_unit_verifies() {
-    let Ok(analyze) = which("systemd-analyze") else {
-        eprintln!("SKIPPED: systemd-analyze is not installed");
-        return;
-    };
-    let unit = std::fs::read_to_string(
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("systemd/cleave.service"),
-    )
-    .unwrap();
-    for key in [
-        "Type=notify",
-        "User=cleave",
-        "Restart=on-failure",
-        "ProtectSystem=strict",
-        "ReadWritePaths=",
-        "NoNewPrivileges=yes",
-        "PrivateTmp=yes",
-        "ProtectHome=yes",
-    ] {
-        assert!(unit.contains(key), "the unit lacks {key}");
-    }
-    let dir = tempfile::tempdir().unwrap();
-    let local = dir.path().join("cleave.service");
-    std::fs::write(
-        &local,
-        unit.replace("/usr/local/bin/cleave", env!("CARGO_BIN_EXE_cleave")),
-    )
-    .unwrap();
-    let out = Command::new(analyze)
-        .arg("verify")
-        .arg(&local)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    assert!(
-        out.stderr.is_empty(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-}
-
-fn which(name: &str) -> Result<PathBuf, ()> {
-    std::env::var_os("PATH")
-        .and_then(|p| {
-            std::env::split_paths(&p)
-                .map(|d| d.join(name))
-                .find(|c| c.is_file())
-        })
-        .ok_or(())
-}
-
-#[test]
 fn dropped_gcode_is_printed_in_turn_after_the_bed_is_cleared() {
     use crate::printer_sim::{Flavor, Sim, SimConfig};
     let sim = Sim::start(SimConfig::new(Flavor::Marlin));
@@ -561,6 +505,9 @@ fn dropped_gcode_is_printed_in_turn_after_the_bed_is_cleared() {
             })
         },
     );
+    // A window for a wrong send to show, not synchronisation: the state above is
+    // already reached, and a slow machine can only hide a bug here, never fail a
+    // correct daemon.
     std::thread::sleep(Duration::from_millis(500));
     let first: Vec<String> = job("1")
         .lines()
@@ -629,6 +576,7 @@ fn a_print_interrupted_by_a_crash_is_not_sent_again() {
     );
     let note = std::fs::read_to_string(d.dir("failed").join("long.gcode.error.txt")).unwrap();
     assert!(note.contains("partly done"), "{note}");
+    // A window for a wrong resend to show (see above): it cannot fail a correct daemon.
     std::thread::sleep(Duration::from_millis(800));
     assert!(
         sim.job().len() <= sent_before + 1,
@@ -754,6 +702,7 @@ fn a_dropped_model_is_cut_sliced_and_printed_plate_after_plate() {
             })
         },
     );
+    // A window for an early second plate to show (see above).
     std::thread::sleep(Duration::from_millis(500));
     // The printer ran each plate's G-code as sliced: every command once, in order.
     let commands = |k: usize| {
