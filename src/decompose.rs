@@ -197,7 +197,10 @@ pub fn decompose(
     let chosen_index = choose(&front, tolerance)
         .and_then(|c| front.iter().position(|s| s == c))
         .unwrap_or(0);
-    let mut picked = (chosen_index, realise(model, &front[chosen_index].genome, config, source)?);
+    let mut picked = (
+        chosen_index,
+        realise(model, &front[chosen_index].genome, config, source)?,
+    );
     if !picked.1.feasible {
         // Cut from the full mesh the choice breaks a constraint the search mesh kept
         // (a piece a hair too big): take the least overhang that holds on the full mesh.

@@ -23,10 +23,8 @@ pub fn result_name(stem: &str) -> String {
 
 /// The result folder's name for a model file: its stem, as [`result_name`] gives it.
 pub fn result_name_of(path: &std::path::Path) -> String {
-    path.file_stem().map_or_else(
-        || "model".into(),
-        |s| result_name(&s.to_string_lossy()),
-    )
+    path.file_stem()
+        .map_or_else(|| "model".into(), |s| result_name(&s.to_string_lossy()))
 }
 
 /// A file name that fits in `max` bytes, keeping its extension (see [`result_name`]).

@@ -210,13 +210,7 @@ impl PipelineError {
     }
 }
 
-/// Whether an I/O error means the disk (or the user's quota) is full.
-pub fn is_out_of_space(e: &std::io::Error) -> bool {
-    matches!(
-        e.kind(),
-        std::io::ErrorKind::StorageFull | std::io::ErrorKind::QuotaExceeded
-    )
-}
+pub use crate::atomic::is_out_of_space;
 
 /// Runs one model through every stage and publishes `out/<name>/`.
 pub fn run(

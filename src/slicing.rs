@@ -207,7 +207,7 @@ pub enum SlicingError {
 impl SlicingError {
     /// Whether it failed because the disk (or quota) is full.
     pub fn is_out_of_space(&self) -> bool {
-        matches!(self, SlicingError::Io { source, .. } if crate::pipeline::is_out_of_space(source))
+        matches!(self, SlicingError::Io { source, .. } if crate::atomic::is_out_of_space(source))
     }
 }
 

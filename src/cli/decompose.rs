@@ -275,7 +275,10 @@ fn run_single(
     let published = match published {
         Ok(p) => p,
         Err(PipelineError::Exists(target)) => {
-            anyhow::bail!("{} already exists (pass --force to replace it)", target.display())
+            anyhow::bail!(
+                "{} already exists (pass --force to replace it)",
+                target.display()
+            )
         }
         Err(PipelineError::Infeasible { dir, reason }) => anyhow::bail!(
             "{}: {reason} (the attempted result is in {})",

@@ -19,12 +19,13 @@
 //! | nothing of the above                | nothing left to do          | remove the folder  |
 
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Instant;
 
+pub use super::claim::{Job, claim, claim_into, reject};
+use super::claim::{claimed_folders, crash_point, file_failure};
 use super::folders::{FolderError, Folders, at, free_name, move_into, write_atomic};
-use crate::pipeline::{self, Event, PipelineError, Request, SliceOutcome, SliceWith, Source};
 use crate::pipeline::Progress;
+use crate::pipeline::{self, Event, PipelineError, Request, SliceOutcome, SliceWith, Source};
 use crate::settings::Config;
 
 /// The marker left once a result is in the outbox.
@@ -34,40 +35,9 @@ const OUT: &str = "out";
 /// The marker left once the result's prints are queued for the printer.
 const QUEUED: &str = ".queued";
 
-/// A claimed job.
-#[derive(Clone, Debug, PartialEq, Eq)]
-pub struct Job {
-    /// Its id, which is also its folder's name in `work/`.
-    pub id: String,
-    /// Its folder.
-    pub dir: PathBuf,
-    /// The file's name as dropped.
-    pub name: String,
-}
-
-impl Job {
-    /// The input file inside the work folder.
-    pub fn input(&self) -> PathBuf {
-        self.dir.join(&self.name)
-    }
-
-    /// The model's name: the file name without its extension.
-    pub fn model(&self) -> String {
-        Path::new(&self.name)
-            .file_stem()
-            .map(|s| s.to_string_lossy().into_owned())
-            .unwrap_or_else(|| self.name.clone())
-    }
-
-    /// The result folder's name: the model's, shortened to fit what derives from it.
-    pub fn result_name(&self) -> String {
-        crate::names::result_name(&self.model())
-    }
-
-    /// Where the result is built: `out/<result name>/` in the work folder.
-    fn built(&self) -> PathBuf {
-        self.dir.join(OUT).join(self.result_name())
-    }
+/// Where a job's result is built: `out/<result name>/` in its work folder.
+fn built(job: &Job) -> PathBuf {
+    job.dir.join(OUT).join(job.result_name())
 }
 
 /// How a job ended.
@@ -105,74 +75,6 @@ pub struct Done {
     pub slicing: SliceOutcome,
     /// Prints queued for the printer (`auto_print`), in order.
     pub prints: Vec<Job>,
-}
-
-/// A fresh job id: time-ordered, unique within the root.
-fn new_id() -> String {
-    static NEXT: AtomicU64 = AtomicU64::new(0);
-    let secs = super::status::unix_now();
-    // Zero-padded so that folders sort in the order they were made.
-    format!(
-        "{secs}-{}-{:06}",
-        std::process::id(),
-        NEXT.fetch_add(1, Ordering::Relaxed)
-    )
-}
-
-/// Claims `file` from the inbox by renaming it into a new work folder.
-pub fn claim(folders: &Folders, file: &Path) -> Result<Job, FolderError> {
-    claim_into(&folders.work, file)
-}
-
-/// Claims `file` by renaming it into a new folder under `base` (`work/` or `print/`).
-pub fn claim_into(base: &Path, file: &Path) -> Result<Job, FolderError> {
-    let name = file
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    let id = new_id();
-    let dir = base.join(&id);
-    std::fs::create_dir(&dir).map_err(at(&dir))?;
-    if let Err(e) = std::fs::rename(file, dir.join(&name)) {
-        let _ = std::fs::remove_dir(&dir);
-        return Err(at(file)(e));
-    }
-    Ok(Job { id, dir, name })
-}
-
-/// Moves a file that is not a model from the inbox straight to `failed/`.
-pub fn reject(folders: &Folders, file: &Path, reason: &str) -> Result<PathBuf, FolderError> {
-    let name = file
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    file_failure(folders, file, &name, reason)
-}
-
-/// Writes the reason first, then moves the file beside it: a crash in between leaves
-/// the file where it was, to be looked at again.
-pub(crate) fn file_failure(
-    folders: &Folders,
-    file: &Path,
-    name: &str,
-    reason: &str,
-) -> Result<PathBuf, FolderError> {
-    let target = free_name(
-        &folders.failed,
-        &crate::names::file_name_within(name, crate::names::MAX_FAILED_NAME),
-    );
-    let text = format!(
-        "{name} could not be processed:\n{reason}\n\n(cleave {}; the file itself is next to this note, unchanged.)\n",
-        env!("CARGO_PKG_VERSION")
-    );
-    write_atomic(
-        &folders.failed.join(format!("{target}.error.txt")),
-        text.as_bytes(),
-    )?;
-    crash_point("noted");
-    let to = folders.failed.join(&target);
-    std::fs::rename(file, &to).map_err(at(file))?;
-    Ok(to)
 }
 
 /// Why a job could not be brought to its end; it stays in `work/`.
@@ -325,21 +227,12 @@ fn auto_print(config: &Config) -> bool {
     config.printer.as_ref().is_some_and(|p| p.auto_print)
 }
 
-/// Aborts the process at the named step of a job when the test-only variable
-/// `CLEAVE_TEST_CRASH_AT` names it, so tests reach every row of the recovery table on
-/// purpose instead of by timing a SIGKILL.
-pub(crate) fn crash_point(step: &str) {
-    if std::env::var_os("CLEAVE_TEST_CRASH_AT").is_some_and(|s| s == step) {
-        std::process::abort();
-    }
-}
-
 /// Queues a copy of each print of the computed result for the printer, before the
 /// result is published: `print/<job id>-NN/`, so doing it again after a crash finds
 /// what was already queued instead of queueing it twice. The marker [`QUEUED`] says
 /// it is done. The result keeps its G-code whatever the queue does with its copies.
 fn queue_prints(folders: &Folders, job: &Job, prints: &[String]) -> Result<Vec<Job>, FolderError> {
-    let built = job.built();
+    let built = built(job);
     let marker = job.dir.join(QUEUED);
     let mut queued = Vec::with_capacity(prints.len());
     for (k, file) in prints.iter().enumerate() {
@@ -371,7 +264,7 @@ fn queue_prints(folders: &Folders, job: &Job, prints: &[String]) -> Result<Vec<J
 /// Hands the computed result to the outbox and the original to `done/`; returns where
 /// each went.
 fn publish(folders: &Folders, job: &Job) -> Result<(PathBuf, PathBuf), FolderError> {
-    let built = job.built();
+    let built = built(job);
     let marker = job.dir.join(PUBLISHED);
     // The marker first: once the rename below happened, it is what says so.
     let name = free_name(&folders.outbox, &job.result_name());
@@ -398,35 +291,6 @@ fn finish(folders: &Folders, job: &Job) -> Result<PathBuf, FolderError> {
 
 fn remove_work(job: &Job) -> Result<(), FolderError> {
     std::fs::remove_dir_all(&job.dir).map_err(at(&job.dir))
-}
-
-/// The job folders under `base` (`work/` or `print/`), oldest first, each with its id
-/// and the input file it holds (the one name not starting with a dot), if any.
-pub(crate) fn claimed_folders(
-    base: &Path,
-) -> Result<Vec<(PathBuf, String, Option<String>)>, FolderError> {
-    let mut dirs: Vec<PathBuf> = std::fs::read_dir(base)
-        .map_err(at(base))?
-        .flatten()
-        .map(|e| e.path())
-        .filter(|p| p.is_dir())
-        .collect();
-    dirs.sort();
-    dirs.into_iter()
-        .map(|dir| {
-            let id = dir
-                .file_name()
-                .map(|n| n.to_string_lossy().into_owned())
-                .unwrap_or_default();
-            let input = std::fs::read_dir(&dir)
-                .map_err(at(&dir))?
-                .flatten()
-                .filter(|e| e.path().is_file())
-                .map(|e| e.file_name().to_string_lossy().into_owned())
-                .find(|n| !n.starts_with('.'));
-            Ok((dir, id, input))
-        })
-        .collect()
 }
 
 /// What [`recover`] did with one work folder.
@@ -459,7 +323,7 @@ pub fn recover(folders: &Folders, auto_print: bool) -> Result<Vec<Recovered>, Fo
             }
         };
         let job = Job { id, dir, name };
-        let built = job.built();
+        let built = built(&job);
         // An infeasible result is never published: running it again fails it properly.
         if !job.name.is_empty() && is_complete(&built) && !published && is_feasible(&built) {
             if auto_print {

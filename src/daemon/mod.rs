@@ -4,6 +4,7 @@
 //! Every step of a job is an atomic rename on one filesystem, so a crash at any point
 //! loses nothing: on restart each job left in `work/` is finished or redone.
 
+pub mod claim;
 pub mod folders;
 pub mod inbox;
 pub mod job;

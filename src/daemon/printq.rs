@@ -11,13 +11,12 @@ use std::collections::VecDeque;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use serde::Serialize;
 use tokio::sync::mpsc;
 use tracing::{info, warn};
 
+use super::claim::{Job, claimed_folders, file_failure};
 use super::folders::{FolderError, Folders, at, move_into, write_atomic};
-use super::job::{Job, claimed_folders, file_failure};
-use super::status::Status;
+use super::status::{PrintFailed, Printed, PrinterStatus, Printing, Status};
 use crate::printer::transport::{self, TransportError};
 use crate::printer::{Event, Host};
 use crate::settings::PrinterSettings;
@@ -28,54 +27,6 @@ const STARTED: &str = ".started";
 const BED_POLL: Duration = Duration::from_millis(250);
 /// Prints kept in the status file's history.
 const HISTORY: usize = 50;
-
-/// The printer's part of `status.json`.
-#[derive(Clone, Debug, Default, Serialize)]
-pub struct PrinterStatus {
-    /// `idle`, `printing`, `waiting for the bed to be cleared`.
-    pub state: String,
-    /// The port.
-    pub port: String,
-    /// The print running now.
-    pub printing: Option<Printing>,
-    /// Files waiting for their turn.
-    pub queued: Vec<String>,
-    /// Finished prints, newest first.
-    pub done: VecDeque<Printed>,
-    /// Failed prints, newest first.
-    pub failed: VecDeque<PrintFailed>,
-}
-
-/// The print running now.
-#[derive(Clone, Debug, Serialize)]
-pub struct Printing {
-    /// The file.
-    pub file: String,
-    /// Lines acknowledged.
-    pub acked: usize,
-    /// Lines in the job.
-    pub total: usize,
-}
-
-/// A finished print.
-#[derive(Clone, Debug, Serialize)]
-pub struct Printed {
-    /// The file.
-    pub file: String,
-    /// Lines acknowledged.
-    pub lines: usize,
-    /// Seconds it took.
-    pub seconds: f64,
-}
-
-/// A failed print.
-#[derive(Clone, Debug, Serialize)]
-pub struct PrintFailed {
-    /// The file.
-    pub file: String,
-    /// Why.
-    pub reason: String,
-}
 
 /// Finds the prints an earlier run left in `print/`: started ones fail (returned
 /// `true`: the bed may not be clear), the others come back in order.

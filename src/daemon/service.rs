@@ -17,9 +17,9 @@ use tracing::{error, info, warn};
 use super::folders::{FolderError, Folders};
 use super::inbox::{Kind, Settler};
 use super::job::{self, Job, JobError, Outcome, Recovered};
-use crate::pipeline::SliceOutcome;
 use super::printq;
 use super::status::{Queued, Status};
+use crate::pipeline::SliceOutcome;
 use crate::settings::Config;
 
 /// Why the daemon could not run.
@@ -127,7 +127,7 @@ pub async fn serve(
                 let _ = tx.send(j);
             }
             if let Ok(mut s) = status.lock() {
-                s.printer = Some(printq::PrinterStatus::default());
+                s.printer = Some(super::status::PrinterStatus::default());
             }
             tokio::spawn(printq::run(
                 settings.clone(),
@@ -342,7 +342,8 @@ fn spawn_job(
                 // cannot crash every restart, and say so.
                 let reason =
                     format!("internal error in cleave ({what}); please report it with this file");
-                job::fail(&folders, &job, &reason).map(|moved_to| Outcome::Failed { reason, moved_to })
+                job::fail(&folders, &job, &reason)
+                    .map(|moved_to| Outcome::Failed { reason, moved_to })
             }
         };
         let _ = done.send((job, result));
@@ -368,7 +369,9 @@ fn report(
             }
         }
     }
-    let mut s = status.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
+    let mut s = status
+        .lock()
+        .unwrap_or_else(|poisoned| poisoned.into_inner());
     s.running.retain(|r| r.job != job.id);
     s.set_aside.retain(|r| r.job != job.id);
     match result {

@@ -5,6 +5,7 @@ use std::path::Path;
 
 use serde::Serialize;
 
+use super::claim::unix_now;
 use super::folders::{FolderError, write_atomic};
 use super::job::Done;
 use crate::pipeline::Progress;
@@ -43,7 +44,55 @@ pub struct Status {
     pub totals: Totals,
     /// The print queue, when a printer is configured.
     #[serde(skip_serializing_if = "Option::is_none")]
-    pub printer: Option<super::printq::PrinterStatus>,
+    pub printer: Option<PrinterStatus>,
+}
+
+/// The printer's part of `status.json`.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct PrinterStatus {
+    /// `idle`, `printing`, `waiting for the bed to be cleared`.
+    pub state: String,
+    /// The port.
+    pub port: String,
+    /// The print running now.
+    pub printing: Option<Printing>,
+    /// Files waiting for their turn.
+    pub queued: Vec<String>,
+    /// Finished prints, newest first.
+    pub done: VecDeque<Printed>,
+    /// Failed prints, newest first.
+    pub failed: VecDeque<PrintFailed>,
+}
+
+/// The print running now.
+#[derive(Clone, Debug, Serialize)]
+pub struct Printing {
+    /// The file.
+    pub file: String,
+    /// Lines acknowledged.
+    pub acked: usize,
+    /// Lines in the job.
+    pub total: usize,
+}
+
+/// A finished print.
+#[derive(Clone, Debug, Serialize)]
+pub struct Printed {
+    /// The file.
+    pub file: String,
+    /// Lines acknowledged.
+    pub lines: usize,
+    /// Seconds it took.
+    pub seconds: f64,
+}
+
+/// A failed print.
+#[derive(Clone, Debug, Serialize)]
+pub struct PrintFailed {
+    /// The file.
+    pub file: String,
+    /// Why.
+    pub reason: String,
 }
 
 /// A file not yet running.
@@ -162,13 +211,6 @@ fn tenths_opt<S: serde::Serializer>(x: &Option<f64>, s: S) -> Result<S::Ok, S::E
 
 fn hundredths<S: serde::Serializer>(x: &f64, s: S) -> Result<S::Ok, S::Error> {
     s.serialize_f64(rounded(*x, 2))
-}
-
-/// Seconds since the Unix epoch.
-pub fn unix_now() -> u64 {
-    std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map_or(0, |d| d.as_secs())
 }
 
 impl Status {

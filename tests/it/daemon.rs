@@ -263,7 +263,8 @@ fn dropped_models_come_out_with_pieces_and_their_originals_in_done() {
     // The status is written after each job has ended: waiting on it, not on done/,
     // leaves no window in which a job is half reported.
     d.wait_for("the results", Duration::from_secs(120), |d| {
-        d.status().is_some_and(|s| s["totals"]["done"] == expected.len() as u64)
+        d.status()
+            .is_some_and(|s| s["totals"]["done"] == expected.len() as u64)
     });
     assert_eq!(d.names("outbox"), expected);
     assert_outbox_whole(&d);

@@ -92,7 +92,11 @@ fn a_very_long_file_name_is_processed_and_a_broken_one_fails_with_its_note() {
     d.wait_for("both", Duration::from_secs(60), |d| {
         d.names("work").is_empty() && d.names("done").len() == 1 && d.names("failed").len() == 2
     });
-    assert_eq!(d.names("done"), [good.clone()], "the original keeps its name");
+    assert_eq!(
+        d.names("done"),
+        [good.clone()],
+        "the original keeps its name"
+    );
     let results = d.names("outbox");
     assert_eq!(results.len(), 1);
     assert!(results[0].starts_with("LLLLLLLLLL") && results[0].len() <= 150);
@@ -101,7 +105,10 @@ fn a_very_long_file_name_is_processed_and_a_broken_one_fails_with_its_note() {
     let note = failed.iter().find(|n| n.ends_with(".error.txt")).unwrap();
     assert!(note.starts_with("BBBBBBBBBB"), "{failed:?}");
     let text = std::fs::read_to_string(d.dir("failed").join(note)).unwrap();
-    assert!(text.contains(&bad), "the note names the file as dropped: {text}");
+    assert!(
+        text.contains(&bad),
+        "the note names the file as dropped: {text}"
+    );
 }
 
 #[test]
@@ -129,7 +136,10 @@ fn a_failure_note_that_cannot_be_written_is_retried_then_parked_with_its_cause()
     );
     let log = d.log();
     assert_eq!(log.matches("tried again in").count(), 2, "{log}");
-    assert!(log.contains("ASCII STL"), "the first cause is logged: {log}");
+    assert!(
+        log.contains("ASCII STL"),
+        "the first cause is logged: {log}"
+    );
     // The job is kept, whole, for the next start.
     assert_eq!(d.names("work").len(), 1);
 }
@@ -189,12 +199,17 @@ fn a_full_disk_keeps_the_job_waiting_and_it_finishes_once_space_is_back() {
             })
         })
     });
-    assert!(d.names("failed").is_empty(), "a full disk is not the file's fault");
+    assert!(
+        d.names("failed").is_empty(),
+        "a full disk is not the file's fault"
+    );
     assert_eq!(d.names("work").len(), 1, "the original is kept");
     fs.resize(64 * 1024);
-    d.wait_for("the job after space is back", Duration::from_secs(120), |d| {
-        d.names("done") == ["bunny.stl"]
-    });
+    d.wait_for(
+        "the job after space is back",
+        Duration::from_secs(120),
+        |d| d.names("done") == ["bunny.stl"],
+    );
     assert_eq!(d.names("outbox"), ["bunny"]);
     assert_outbox_whole(&d);
     drop(d);
@@ -212,7 +227,11 @@ fn a_result_whose_pieces_do_not_fit_fails_with_the_attempt_kept_beside_it() {
     };
     let root = tempfile::tempdir().unwrap();
     let d = Daemon::start(root.path(), &tiny_printer(""));
-    drop_file(&d, &shared.join("decimated/dolphin_10pct.stl"), "dolphin.stl");
+    drop_file(
+        &d,
+        &shared.join("decimated/dolphin_10pct.stl"),
+        "dolphin.stl",
+    );
     d.wait_for("the failure", Duration::from_secs(120), |d| {
         d.names("work").is_empty() && !d.names("failed").is_empty()
     });
@@ -233,7 +252,13 @@ fn a_result_whose_pieces_do_not_fit_fails_with_the_attempt_kept_beside_it() {
     assert_eq!(record["feasible"], false);
     // `cleave decompose` says the same and exits 1.
     let out = Command::new(env!("CARGO_BIN_EXE_cleave"))
-        .args(["decompose", "--build-volume", "20,20,20", "--population", "12"])
+        .args([
+            "decompose",
+            "--build-volume",
+            "20,20,20",
+            "--population",
+            "12",
+        ])
         .args(["--generations", "6", "--simplify", "0.2", "--out"])
         .arg(root.path().join("cli"))
         .arg(shared.join("decimated/dolphin_10pct.stl"))
@@ -254,7 +279,10 @@ fn a_model_in_metres_fails_with_a_hint_and_nothing_panics() {
         d.names("failed").len() == 2
     });
     let note = std::fs::read_to_string(d.dir("failed/tiny.stl.error.txt")).unwrap();
-    assert!(note.contains("0.00001 mm across: is it in metres?"), "{note}");
+    assert!(
+        note.contains("0.00001 mm across: is it in metres?"),
+        "{note}"
+    );
     let file = root.path().join("tiny.stl");
     std::fs::write(&file, cube_stl(1e-5)).unwrap();
     let out = Command::new(env!("CARGO_BIN_EXE_cleave"))
@@ -295,7 +323,14 @@ fn os_errors_are_said_once() {
     let file = dir.path().join("afile");
     std::fs::write(&file, b"").unwrap();
     let out = Command::new(env!("CARGO_BIN_EXE_cleave"))
-        .args(["decompose", "--population", "8", "--generations", "2", "--out"])
+        .args([
+            "decompose",
+            "--population",
+            "8",
+            "--generations",
+            "2",
+            "--out",
+        ])
         .arg(&file)
         .output()
         .unwrap();
