@@ -24,7 +24,6 @@ pub mod report;
 pub mod search;
 pub mod settings;
 pub mod slicer;
-pub mod slicing;
 
 #[cfg(test)]
 pub(crate) mod test_meshes;

@@ -12,7 +12,7 @@ use crate::input::{InputError, parse_model, read_bytes};
 use crate::mesh::Mesh;
 use crate::report::{ReportError, piece_file, record_slicing, write_files};
 use crate::slicer::Slicer;
-use crate::slicing::{Original, Sliced, SlicingError, SlicingOptions, slice_result};
+use crate::slicer::{Original, Sliced, SlicingError, SlicingOptions, slice_result};
 
 /// How far a search has got, as [`Event::Search`] reports it.
 pub use crate::search::Progress;

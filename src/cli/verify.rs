@@ -10,7 +10,7 @@ use cleave::pipeline::{self, PipelineError, Request, SliceOutcome, SliceWith, So
 use cleave::printability::{OverhangOptions, PoseOptions};
 use cleave::report::{duration_text, read_record, record_slicing, slicing_json};
 use cleave::settings::{Config, SlicerSettings};
-use cleave::slicing::{Original, Sliced, slice_result};
+use cleave::slicer::{Original, Sliced, slice_result};
 use glam::DVec3;
 use serde_json::{Value, json};
 
@@ -308,7 +308,7 @@ fn print_summary(report: &Report) {
         if n == 1 { "" } else { "s" },
         sliced.slicer,
         sliced.wall_s,
-        report.dir.join(cleave::slicing::GCODE_DIR).display()
+        report.dir.join(cleave::slicer::GCODE_DIR).display()
     );
     if let Some(s) = sliced.saving() {
         if s.support_before_cm3 > 0.0 {

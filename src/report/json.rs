@@ -7,7 +7,7 @@ use serde_json::{Value, json};
 use super::{assembly_steps, colour_hex, piece_colour, piece_file, piece_picture};
 use crate::decompose::{DecomposeConfig, Decomposition};
 use crate::slicer::GcodeStats;
-use crate::slicing::Sliced;
+use crate::slicer::Sliced;
 
 /// Rounds for the record: enough digits for any use, stable text across runs.
 fn r(x: f64, digits: i32) -> f64 {

@@ -20,7 +20,7 @@ pub use steps::{Step, assembly_steps};
 
 use crate::decompose::{DecomposeConfig, Decomposition};
 use crate::mesh::write_stl;
-use crate::slicing::Sliced;
+use crate::slicer::Sliced;
 
 /// Why a result could not be written.
 #[derive(Debug, thiserror::Error)]
@@ -162,7 +162,7 @@ pub fn record_slicing(dir: &Path, outcome: Result<&Sliced, &str>) -> Result<bool
         Ok(sliced) => slicing_json(sliced),
         Err(_)
             if json["slicing"]["status"] == "ok"
-                && dir.join(crate::slicing::GCODE_DIR).is_dir() =>
+                && dir.join(crate::slicer::GCODE_DIR).is_dir() =>
         {
             return Ok(false);
         }

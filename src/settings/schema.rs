@@ -77,7 +77,7 @@ pub struct SlicerSettings {
 impl Default for SlicerSettings {
     fn default() -> Self {
         let slicer = crate::slicer::Slicer::default();
-        let options = crate::slicing::SlicingOptions::default();
+        let options = crate::slicer::SlicingOptions::default();
         SlicerSettings {
             executable: slicer.executable,
             arguments: slicer.arguments,
@@ -103,8 +103,8 @@ impl SlicerSettings {
     }
 
     /// What is sliced besides the pieces.
-    pub fn options(&self) -> crate::slicing::SlicingOptions {
-        crate::slicing::SlicingOptions {
+    pub fn options(&self) -> crate::slicer::SlicingOptions {
+        crate::slicer::SlicingOptions {
             plates: self.plates,
             verify: self.verify,
             plate_gap_mm: self.plate_gap_mm,

@@ -11,10 +11,12 @@
 //! | `{config}`  | the profile (`.ini`), or one cleave writes for the build volume      |
 //! | `{support}` | `--support-material` or `--no-support-material`                      |
 //!
-//! Knows nothing of decompositions: [`crate::slicing`] decides what is sliced.
+//! Knows nothing of decompositions: [`slice_result`] takes a result folder and its
+//! piece files, and decides what is sliced.
 
 mod gcode_stats;
 mod plate;
+mod result;
 mod run;
 
 use std::path::{Path, PathBuf};
@@ -24,6 +26,10 @@ use glam::DVec3;
 
 pub use gcode_stats::{GcodeStats, GcodeStatsError, gcode_stats, gcode_stats_file};
 pub use plate::{Placement, Plate, arrange, plate_mesh};
+pub use result::{
+    GCODE_DIR, Original, PieceGcode, PlateGcode, Sliced, SlicingError, SlicingOptions,
+    SupportSaving, slice_result,
+};
 pub use run::stop_all;
 
 /// The placeholders an argument may be.

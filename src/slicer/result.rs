@@ -13,7 +13,7 @@ use serde::Serialize;
 
 use crate::mesh::{Mesh, read_stl, write_stl};
 use crate::printability::{PoseOptions, best_pose};
-use crate::slicer::{GcodeStats, SliceError, SliceJob, Slicer, arrange, plate_mesh};
+use super::{GcodeStats, SliceError, SliceJob, Slicer, arrange, plate_mesh};
 
 /// The folder of a result the G-code goes into.
 pub const GCODE_DIR: &str = "gcode";
