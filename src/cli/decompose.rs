@@ -134,9 +134,7 @@ pub(crate) struct DecomposeArgs {
     /// every core).
     #[arg(long, value_name = "N", allow_negative_numbers = true,
           default_value_t = NonZeroUsize::MIN,
-          // JOBS starts at 1, so the fallback is never taken.
-          value_parser = flags::whole::<usize>(limits::JOBS)
-              .map(|n| NonZeroUsize::new(n).unwrap_or(NonZeroUsize::MIN)))]
+          value_parser = flags::whole::<usize>(limits::JOBS).try_map(NonZeroUsize::try_from))]
     jobs: NonZeroUsize,
     #[command(flatten)]
     job: JobArgs,

@@ -149,7 +149,7 @@ mod tests {
               value_parser = number(limits::SIMPLIFY))]
         simplify: f64,
         #[arg(long, default_value_t = Lengths([250.0, 210.0, 210.0]),
-              allow_negative_numbers = true, value_parser = build_volume())]
+              allow_hyphen_values = true, value_parser = build_volume())]
         build_volume: Lengths,
     }
 
@@ -202,6 +202,11 @@ mod tests {
                 &["--build-volume", "250,0,210"],
                 "error: --build-volume must be three lengths, each in (0, 10000] mm \
                  (got 250,0,210)",
+            ),
+            (
+                &["--build-volume", "-250,210,210"],
+                "error: --build-volume must be three lengths, each in (0, 10000] mm \
+                 (got -250,210,210)",
             ),
             (
                 &["--build-volume", "250,210"],

@@ -219,7 +219,7 @@ pub const OK_TIMEOUT_SECONDS: Span = Span::closed(0.1, 3600.0).of(" seconds");
 /// A slice taking longer is stopped (s): no slicer starts in less than a second, and
 /// a slice longer than a day has hung.
 pub const SLICER_TIMEOUT_SECONDS: Span = Span::closed(1.0, 86_400.0).of(" seconds");
-/// Clearance between pieces on a plate (mm): no bed is wider than 100 mm of gap.
+/// Clearance between pieces on a plate (mm): a wider gap leaves no room on any bed.
 pub const PLATE_GAP_MM: Span = Span::closed(0.0, 100.0).of(" mm");
 
 /// Checks a build volume: three sides, each in [`BUILD_VOLUME_MM`].

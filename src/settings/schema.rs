@@ -11,9 +11,6 @@ use crate::decompose::DecomposeConfig;
 use crate::printability::{OverhangOptions, PoseOptions};
 use crate::search::{Method, ObjectiveConfig, SearchConfig};
 
-#[cfg(doc)]
-use super::limits;
-
 /// The daemon's folder unless the configuration names another.
 pub const DEFAULT_ROOT: &str = "/var/lib/cleave";
 
@@ -23,13 +20,14 @@ pub const DEFAULT_ROOT: &str = "/var/lib/cleave";
 /// daemon assumes a common 250 × 210 × 210 mm printer, so pieces come out printable.
 pub const DEFAULT_BUILD_VOLUME_MM: [f64; 3] = [250.0, 210.0, 210.0];
 
-/// The daemon's settings (`cleave.toml`).
+/// The daemon's settings (`cleave.toml`). Each number's range is a constant in
+/// [`crate::settings::limits`], named after its key.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Config {
     /// The folder the daemon owns (inbox, work and results live under it).
     pub root: PathBuf,
-    /// Jobs run at once (at least 1).
+    /// Jobs run at once.
     pub workers: usize,
     /// A file is taken once its size and mtime have been unchanged this long (s).
     pub settle_seconds: f64,
@@ -190,11 +188,11 @@ pub struct SearchSettings {
     pub seed: u64,
     /// Whether the seed also depends on the model file.
     pub seed_policy: SeedPolicy,
-    /// Individuals per generation (NSGA-II; [`limits::POPULATION`]).
+    /// Individuals per generation (NSGA-II).
     pub population: usize,
     /// Generations after the initial population (NSGA-II).
     pub generations: usize,
-    /// Most cuts a solution may have ([`limits::MAX_CUTS`]; 0 leaves the model uncut).
+    /// Most cuts a solution may have; 0 leaves the model uncut.
     pub max_cuts: usize,
     /// CMA-ES as in the paper: each cut count started once at random.
     pub cmaes_paper: bool,
