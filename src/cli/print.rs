@@ -12,7 +12,8 @@ use cleave::printer::{Event, Host, HostConfig};
 use serde_json::json;
 use tokio::sync::mpsc;
 
-use super::print_json;
+use super::{flags, print_json};
+use cleave::settings::{PrinterSettings, limits};
 
 /// The serial connection, shared by both commands.
 #[derive(Args, Clone)]
@@ -21,10 +22,14 @@ pub(crate) struct PortArgs {
     #[arg(long, value_name = "PATH")]
     port: PathBuf,
     /// Baud rate.
-    #[arg(long, default_value_t = 115_200)]
+    #[arg(long, allow_negative_numbers = true,
+          default_value_t = PrinterSettings::default().baud,
+          value_parser = flags::whole::<u32>(limits::BAUD))]
     baud: u32,
     /// Seconds without an ok before the host probes the printer again.
-    #[arg(long, default_value_t = 10.0, value_name = "S")]
+    #[arg(long, value_name = "S", allow_negative_numbers = true,
+          default_value_t = PrinterSettings::default().ok_timeout_seconds,
+          value_parser = flags::number(limits::OK_TIMEOUT_SECONDS))]
     ok_timeout: f64,
     /// Print JSON instead of text.
     #[arg(long)]
@@ -39,10 +44,14 @@ pub(crate) struct PrintFileArgs {
     #[command(flatten)]
     port: PortArgs,
     /// Commands in flight at once (1 = wait for each ok, the safe default).
-    #[arg(long, default_value_t = 1, value_name = "N")]
+    #[arg(long, value_name = "N", allow_negative_numbers = true,
+          default_value_t = PrinterSettings::default().window,
+          value_parser = flags::whole::<usize>(limits::WINDOW))]
     window: usize,
     /// The firmware's receive buffer (bytes): a window never has more in flight.
-    #[arg(long, default_value_t = 127, value_name = "BYTES")]
+    #[arg(long, value_name = "BYTES", allow_negative_numbers = true,
+          default_value_t = PrinterSettings::default().rx_buffer,
+          value_parser = flags::whole::<usize>(limits::RX_BUFFER))]
     rx_buffer: usize,
 }
 
@@ -53,13 +62,8 @@ pub(crate) struct PrinterArgs {
     port: PortArgs,
 }
 
+/// The host's settings from flags the parsers already held to the `[printer]` limits.
 fn host_config(port: &PortArgs, window: usize, rx_buffer: usize) -> anyhow::Result<HostConfig> {
-    if !(port.ok_timeout > 0.0 && port.ok_timeout.is_finite()) {
-        anyhow::bail!("--ok-timeout must be a positive number of seconds");
-    }
-    if window == 0 || rx_buffer < 16 {
-        anyhow::bail!("--window must be at least 1 and --rx-buffer at least 16 bytes");
-    }
     Ok(HostConfig {
         window,
         rx_buffer,

@@ -161,8 +161,7 @@ pub fn record_slicing(dir: &Path, outcome: Result<&Sliced, &str>) -> Result<bool
     let slicing = match outcome {
         Ok(sliced) => slicing_json(sliced),
         Err(_)
-            if json["slicing"]["status"] == "ok"
-                && dir.join(crate::slicer::GCODE_DIR).is_dir() =>
+            if json["slicing"]["status"] == "ok" && dir.join(crate::slicer::GCODE_DIR).is_dir() =>
         {
             return Ok(false);
         }

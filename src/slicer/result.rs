@@ -11,9 +11,9 @@ use std::time::Instant;
 use glam::{DMat3, DVec3};
 use serde::Serialize;
 
+use super::{GcodeStats, SliceError, SliceJob, Slicer, arrange, plate_mesh};
 use crate::mesh::{Mesh, read_stl, write_stl};
 use crate::printability::{PoseOptions, best_pose};
-use super::{GcodeStats, SliceError, SliceJob, Slicer, arrange, plate_mesh};
 
 /// The folder of a result the G-code goes into.
 pub const GCODE_DIR: &str = "gcode";

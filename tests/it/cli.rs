@@ -383,6 +383,14 @@ fn out_of_range_flags_exit_2_naming_flag_range_and_value() {
             &["watch", "--root", out, "--workers", "0"],
             "--workers must be between 1 and 64 (got 0)",
         ),
+        (
+            &["print", model, "--port", "/dev/null", "--window", "0"],
+            "--window must be between 1 and 64 (got 0)",
+        ),
+        (
+            &["printer", "--port", "/dev/null", "--ok-timeout", "-1"],
+            "--ok-timeout must be between 0.1 and 3600 seconds (got -1)",
+        ),
     ];
     for (args, message) in cases {
         // Given an --out, the refusal must come before anything is written.
