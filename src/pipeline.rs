@@ -11,8 +11,7 @@ use crate::decompose::{DecomposeConfig, DecomposeError, Decomposition, decompose
 use crate::input::{InputError, parse_model, read_bytes};
 use crate::mesh::Mesh;
 use crate::report::{ReportError, piece_file, record_slicing, write_files};
-use crate::slicer::Slicer;
-use crate::slicer::{Original, Sliced, SlicingError, SlicingOptions, slice_result};
+use crate::slicer::{Original, Sliced, Slicer, SlicingError, SlicingOptions, slice_result};
 
 /// How far a search has got, as [`Event::Search`] reports it.
 pub use crate::search::Progress;
@@ -331,4 +330,64 @@ fn build(
         Err(e) if slicing.required => Err(e),
         Err(e) => Ok(SliceOutcome::Failed(e.to_string())),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn request<'a>(
+        source: Source<'a>,
+        out: &'a Path,
+        configure: &'a dyn Fn(&[u8]) -> DecomposeConfig,
+    ) -> Request<'a> {
+        Request {
+            source,
+            out,
+            name: "m",
+            configure,
+            slicing: None,
+            replace: false,
+            max_input_bytes: crate::input::DEFAULT_MAX_INPUT_BYTES,
+        }
+    }
+
+    #[test]
+    fn an_existing_result_is_refused_before_the_input_is_read() {
+        let dir = tempfile::tempdir().unwrap();
+        std::fs::create_dir(dir.path().join("m")).unwrap();
+        let configure = |_: &[u8]| DecomposeConfig::default();
+        let missing = dir.path().join("no-such.stl");
+        let e = run(
+            &request(Source::File(&missing), dir.path(), &configure),
+            &mut |_| {},
+        )
+        .unwrap_err();
+        assert!(matches!(e, PipelineError::Exists(_)), "{e}");
+        assert_eq!(e.stage(), Stage::Read);
+    }
+
+    #[test]
+    fn each_failure_names_its_stage_and_leaves_nothing_behind() {
+        let dir = tempfile::tempdir().unwrap();
+        let out = dir.path().join("out");
+        let configure = |_: &[u8]| DecomposeConfig::default();
+        let mut stages = Vec::new();
+        let bad = Source::Bytes {
+            name: "bad.stl",
+            bytes: b"solid x\nfacet nonsense\n",
+        };
+        let e = run(&request(bad, &out, &configure), &mut |e| {
+            if let Event::Stage(s) = e {
+                stages.push(s)
+            }
+        })
+        .unwrap_err();
+        assert!(matches!(e, PipelineError::Read(InputError::Stl(_))), "{e}");
+        assert_eq!(stages, [Stage::Read]);
+        assert!(
+            !out.exists(),
+            "nothing is written for a file that cannot be read"
+        );
+    }
 }
