@@ -239,12 +239,11 @@ pub fn slice_result(
     std::fs::create_dir_all(&scratch).map_err(io(&scratch))?;
     let outcome = plan(dir, &tmp, model, pieces, original, slicer, options).and_then(|plan| {
         let stats = run_tasks(&plan.tasks, slicer)?;
-        assemble(plan, stats, version, slicer, &tmp)
+        assemble(plan, stats, version, slicer, &tmp, start)
     });
     let _ = std::fs::remove_dir_all(&scratch);
-    let outcome = outcome.and_then(|mut sliced| {
+    let outcome = outcome.and_then(|sliced| {
         crate::atomic::replace_dir(&tmp, &target).map_err(io(&target))?;
-        sliced.wall_s = start.elapsed().as_secs_f64();
         Ok(sliced)
     });
     if outcome.is_err() {
@@ -452,19 +451,12 @@ fn assemble(
     version: String,
     slicer: &Slicer,
     tmp: &Path,
+    start: Instant,
 ) -> Result<Sliced, SlicingError> {
     let mut without: Vec<Option<GcodeStats>> = vec![None; plan.pieces.len()];
     let mut with: Vec<Option<GcodeStats>> = vec![None; plan.pieces.len()];
     let mut plates: Vec<Option<PlateGcode>> = vec![None; plan.plate_count];
-    let mut sliced = Sliced {
-        slicer: version,
-        profile: slicer.profile.clone(),
-        pieces: Vec::with_capacity(plan.pieces.len()),
-        plates: Vec::new(),
-        original: None,
-        original_as_given: None,
-        wall_s: 0.0,
-    };
+    let (mut original, mut original_as_given) = (None, None);
     for (task, s) in plan.tasks.into_iter().zip(stats) {
         match task.what {
             What::Piece(i, false) => without[i] = Some(s),
@@ -476,8 +468,8 @@ fn assemble(
                     stats: s,
                 })
             }
-            What::Original { as_given: false } => sliced.original = Some(s),
-            What::Original { as_given: true } => sliced.original_as_given = Some(s),
+            What::Original { as_given: false } => original = Some(s),
+            What::Original { as_given: true } => original_as_given = Some(s),
         }
     }
     for &(k, only) in &plan.single_plates {
@@ -493,15 +485,25 @@ fn assemble(
             stats: without[only].clone().unwrap_or_default(),
         });
     }
-    sliced.plates = plates.into_iter().flatten().collect();
-    for (i, file) in plan.pieces.iter().enumerate() {
-        sliced.pieces.push(PieceGcode {
+    let pieces = plan
+        .pieces
+        .iter()
+        .enumerate()
+        .map(|(i, file)| PieceGcode {
             file: format!("{GCODE_DIR}/{}", gcode_name(file)),
             stats: without[i].take().unwrap_or_default(),
             with_support: with[i].take(),
-        });
-    }
-    Ok(sliced)
+        })
+        .collect();
+    Ok(Sliced {
+        slicer: version,
+        profile: slicer.profile.clone(),
+        pieces,
+        plates: plates.into_iter().flatten().collect(),
+        original,
+        original_as_given,
+        wall_s: start.elapsed().as_secs_f64(),
+    })
 }
 
 /// `pieces/bunny-01.stl` → `bunny-01.gcode`.
