@@ -458,3 +458,48 @@ fn write_status(
         warn!("cannot write status.json: {e}");
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_service_runs_until_its_shutdown_future_completes_and_lets_the_root_go() {
+        let dir = tempfile::tempdir().unwrap();
+        let root = dir.path().to_path_buf();
+        let config = Config {
+            root: root.clone(),
+            settle_seconds: 0.0,
+            rescan_seconds: 0.2,
+            ..Config::default()
+        };
+        let runtime = tokio::runtime::Builder::new_multi_thread()
+            .worker_threads(2)
+            .enable_all()
+            .build()
+            .unwrap();
+        let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
+        let served = runtime.spawn(serve(config, async {
+            let _ = stopped.await;
+        }));
+        let cube = crate::mesh::cuboid(glam::DVec3::ZERO, glam::DVec3::splat(10.0));
+        let inbox = root.join("inbox");
+        let start = Instant::now();
+        while !inbox.is_dir() {
+            assert!(start.elapsed() < Duration::from_secs(10), "no inbox");
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        crate::mesh::write_stl(&inbox.join("cube.stl"), &cube).unwrap();
+        while !root.join("done/cube.stl").exists() {
+            assert!(start.elapsed() < Duration::from_secs(120), "no result");
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        stop.send(()).unwrap();
+        runtime.block_on(served).unwrap().unwrap();
+        let status = std::fs::read_to_string(root.join("status.json")).unwrap();
+        assert!(status.contains("\"state\": \"stopped\""), "{status}");
+        assert!(root.join("outbox/cube/assembly.json").is_file());
+        // The lock went with the service.
+        assert!(super::super::lock::lock_root(&root).is_ok());
+    }
+}
