@@ -20,6 +20,8 @@ pub(crate) struct Reporter {
     search: Option<Progress>,
     last_plain: Instant,
     drawn: bool,
+    /// While slicing, which sends no events, a plain line every few seconds.
+    ticker: Option<Ticker>,
 }
 
 impl Reporter {
@@ -34,16 +36,21 @@ impl Reporter {
             search: None,
             last_plain: Instant::now(),
             drawn: false,
+            ticker: None,
         }
     }
 
     /// Takes one event of the run.
     pub(crate) fn event(&mut self, event: Event) {
+        self.ticker = None;
         match event {
             Event::Stage(stage) => self.stage = Some(stage),
             Event::Search(p) => self.search = Some(p),
         }
         self.show();
+        if self.stage == Some(Stage::Slice) && !self.terminal {
+            self.ticker = Some(Ticker::start(self.line()));
+        }
     }
 
     /// The line as it stands.
@@ -79,8 +86,44 @@ impl Reporter {
 
     /// Clears the terminal line before the result is printed.
     pub(crate) fn clear(&mut self) {
+        self.ticker = None;
         if std::mem::take(&mut self.drawn) {
             eprint!("\r\x1b[K");
+        }
+    }
+}
+
+/// Says every few seconds that a step without progress events of its own (a slicer
+/// run) is still going; quiet for a step shorter than that. Stops when dropped.
+pub(crate) struct Ticker {
+    stop: Option<std::sync::mpsc::Sender<()>>,
+    thread: Option<std::thread::JoinHandle<()>>,
+}
+
+impl Ticker {
+    /// Starts saying `what` (e.g. `bunny: slicing 7 pieces`) with the time elapsed.
+    pub(crate) fn start(what: String) -> Ticker {
+        let (stop, stopped) = std::sync::mpsc::channel::<()>();
+        let start = Instant::now();
+        let thread = std::thread::spawn(move || {
+            while let Err(std::sync::mpsc::RecvTimeoutError::Timeout) =
+                stopped.recv_timeout(PLAIN_EVERY)
+            {
+                eprintln!("{what}, {:.0} s", start.elapsed().as_secs_f64());
+            }
+        });
+        Ticker {
+            stop: Some(stop),
+            thread: Some(thread),
+        }
+    }
+}
+
+impl Drop for Ticker {
+    fn drop(&mut self) {
+        drop(self.stop.take());
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
         }
     }
 }

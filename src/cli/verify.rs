@@ -15,7 +15,7 @@ use glam::DVec3;
 use serde_json::{Value, json};
 
 use super::decompose::{SAMPLE_NAME, load};
-use super::progress::Reporter;
+use super::progress::{Reporter, Ticker};
 use super::{load_solid, print_json};
 
 /// Arguments of `cleave verify`.
@@ -111,13 +111,13 @@ fn slice_existing(
 ) -> anyhow::Result<Report> {
     let target = from_result(args, config)?;
     let slicer = settings.slicer(target.build_volume_mm);
-    eprintln!(
-        "{}: slicing {} piece{} with {}…",
+    let ticker = Ticker::start(format!(
+        "{}: slicing {} piece{} with {}",
         target.model,
         target.pieces.len(),
         if target.pieces.len() == 1 { "" } else { "s" },
         slicer.executable.display()
-    );
+    ));
     let sliced = slice_result(
         &target.dir,
         &target.model,
@@ -129,6 +129,7 @@ fn slice_existing(
         &slicer,
         &settings.options(),
     );
+    drop(ticker);
     // The result stays whole; its record says how slicing went, unless it failed
     // where G-code from an earlier slicing is still there, which stays with its record.
     let reason = sliced.as_ref().err().map(ToString::to_string);
