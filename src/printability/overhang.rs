@@ -1,4 +1,4 @@
-//! Overhang area of a mesh for one build direction (DESIGN.md, "The method, in short").
+//! Overhang area of a mesh for one build direction.
 //!
 //! A face overhangs for the build direction `up` when its unit outward normal `n` has
 //! `n · up < -cos(θc)` (strictly), unless it rests on the bed: all three of its vertices

@@ -21,7 +21,7 @@ fn rotated(mesh: &Mesh, rot: DMat3) -> Mesh {
     m
 }
 
-/// The rule written out face by face, straight from DESIGN.md: the oracle.
+/// The rule written out face by face, straight from its definition: the oracle.
 fn naive_overhang(mesh: &Mesh, up: DVec3, opts: &OverhangOptions) -> f64 {
     let up = up.normalize();
     let low = mesh
