@@ -131,30 +131,11 @@ pub fn parse_model(bytes: &[u8]) -> Result<Model, InputError> {
 mod tests {
     use super::*;
 
-    fn cube_stl(size: f32) -> Vec<u8> {
-        let mut out = vec![0u8; 80];
-        let c = |x: u8, y: u8, z: u8| [x as f32 * size, y as f32 * size, z as f32 * size];
-        let quads = [
-            [c(0, 0, 0), c(0, 1, 0), c(1, 1, 0), c(1, 0, 0)],
-            [c(0, 0, 1), c(1, 0, 1), c(1, 1, 1), c(0, 1, 1)],
-            [c(0, 0, 0), c(1, 0, 0), c(1, 0, 1), c(0, 0, 1)],
-            [c(0, 1, 0), c(0, 1, 1), c(1, 1, 1), c(1, 1, 0)],
-            [c(0, 0, 0), c(0, 0, 1), c(0, 1, 1), c(0, 1, 0)],
-            [c(1, 0, 0), c(1, 1, 0), c(1, 1, 1), c(1, 0, 1)],
-        ];
-        out.extend_from_slice(&12u32.to_le_bytes());
-        for q in quads {
-            for t in [[q[0], q[1], q[2]], [q[0], q[2], q[3]]] {
-                out.extend_from_slice(&[0u8; 12]);
-                for p in t {
-                    for x in p {
-                        out.extend_from_slice(&x.to_le_bytes());
-                    }
-                }
-                out.extend_from_slice(&[0, 0]);
-            }
-        }
-        out
+    fn cube_stl(size: f64) -> Vec<u8> {
+        let cube = crate::mesh::cuboid(glam::DVec3::ZERO, glam::DVec3::splat(size));
+        let mut bytes = Vec::new();
+        crate::mesh::write_stl_to(&mut bytes, &cube).unwrap();
+        bytes
     }
 
     #[test]

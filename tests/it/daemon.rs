@@ -398,7 +398,12 @@ fn sigterm_stops_within_seconds_and_the_job_is_redone() {
         1,
         "the job stays claimed for the next start"
     );
-    assert_eq!(d.status().unwrap()["accepting"], false);
+    let s = d.status().unwrap();
+    assert_eq!(s["accepting"], false);
+    // It says it stopped, and which jobs the next start runs again.
+    assert_eq!(s["state"], "stopped");
+    assert_eq!(s["running"], serde_json::json!([]));
+    assert_eq!(s["redo_on_start"][0]["file"], "long.stl");
 }
 
 #[test]

@@ -340,23 +340,6 @@ fn os_errors_are_said_once() {
 }
 
 #[test]
-fn after_sigterm_the_status_says_stopped_and_what_will_be_redone() {
-    let root = tempfile::tempdir().unwrap();
-    let slow = "settle_seconds = 0.3\n[search]\npopulation = 50\ngenerations = 200\n";
-    let mut d = Daemon::start(root.path(), slow);
-    drop_file(&d, &sample(), "long.stl");
-    d.wait_for("the job to run", Duration::from_secs(30), |d| {
-        d.status()
-            .is_some_and(|s| s["running"].as_array().is_some_and(|r| !r.is_empty()))
-    });
-    d.signal("-TERM");
-    let s = d.status().unwrap();
-    assert_eq!(s["state"], "stopped");
-    assert_eq!(s["running"], serde_json::json!([]));
-    assert_eq!(s["redo_on_start"][0]["file"], "long.stl");
-}
-
-#[test]
 fn a_file_over_the_size_limit_fails_at_once_with_its_size() {
     let root = tempfile::tempdir().unwrap();
     let d = Daemon::start(root.path(), QUICK);
