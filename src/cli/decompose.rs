@@ -10,7 +10,7 @@ use anyhow::Context;
 use clap::Args;
 use cleave::decompose::{DecomposeConfig, Decomposition, apply_genome, decompose};
 use cleave::mesh::{Mesh, into_solid, parse_stl};
-use cleave::report::{assembly_json, write_result};
+use cleave::report::{Record, write_result};
 use cleave::search::{CutGenome, Method, Progress, genome_from_genes};
 use glam::DVec3;
 use serde_json::json;
@@ -274,7 +274,9 @@ fn finish(
 ) -> anyhow::Result<()> {
     let dir = write_result(out, name, path, d, config, job.force)?;
     if job.json {
-        return print_json(&assembly_json(d, name, path, config));
+        // What was written, read back through the same types.
+        print!("{}", Record::read(&dir)?.to_json());
+        return Ok(());
     }
     let best = d.source.overhang_best_pose_mm2;
     println!(
@@ -328,27 +330,18 @@ fn parse_genome(s: &str) -> anyhow::Result<CutGenome> {
 }
 
 fn genome_from(path: &Path, k: usize) -> anyhow::Result<CutGenome> {
-    let text =
-        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
-    let v: serde_json::Value =
-        serde_json::from_str(&text).with_context(|| format!("{} is not JSON", path.display()))?;
-    let front = v["pareto"]
-        .as_array()
-        .with_context(|| format!("{} has no pareto front", path.display()))?;
-    let s = front.get(k).with_context(|| {
+    let record = Record::read_file(path)?;
+    let s = record.pareto.get(k).with_context(|| {
         format!(
             "{} has {} solutions; --solution {k} is not one",
             path.display(),
-            front.len()
+            record.pareto.len()
         )
     })?;
-    let genes: Vec<String> = s["genome"]
-        .as_array()
-        .map(|g| g.iter().map(|x| x.to_string()).collect())
-        .unwrap_or_default();
-    if genes.is_empty() {
+    if s.genome.is_empty() {
         return Ok(Vec::new());
     }
+    let genes: Vec<String> = s.genome.iter().map(ToString::to_string).collect();
     parse_genome(&genes.join(","))
 }
 

@@ -8,7 +8,7 @@ use clap::Args;
 use cleave::daemon::config::Config;
 use cleave::decompose::decompose;
 use cleave::printability::{OverhangOptions, PoseOptions};
-use cleave::report::{duration_text, read_record, record_slicing, slicing_json, write_result};
+use cleave::report::{Record, Slicing, duration_text, record_slicing, write_result};
 use cleave::slicing::{Original, Sliced, slice_result};
 use glam::DVec3;
 use serde_json::{Value, json};
@@ -154,27 +154,26 @@ fn from_model(args: &VerifyArgs, config: &Config) -> anyhow::Result<Target> {
 /// Reads a result folder's record: its pieces, its settings and where its model was.
 fn from_result(args: &VerifyArgs, config: &Config) -> anyhow::Result<Target> {
     let dir = args.path.clone();
-    let record = read_record(&dir)
+    let record = Record::read(&dir)
         .with_context(|| format!("{} is not a cleave result folder", dir.display()))?;
-    let pieces: Vec<String> = record["pieces"]
-        .as_array()
-        .map(|list| {
-            list.iter()
-                .filter_map(|p| p["file"].as_str().map(str::to_owned))
-                .collect()
-        })
-        .unwrap_or_default();
+    let pieces: Vec<String> = record
+        .piece_files()
+        .into_iter()
+        .map(str::to_owned)
+        .collect();
     anyhow::ensure!(
         !pieces.is_empty(),
         "{}: assembly.json lists no pieces",
         dir.display()
     );
-    let recorded = record["source"]["path"].as_str().map(PathBuf::from);
+    let source = &record.source;
+    let recorded = source.path.as_ref().map(PathBuf::from);
     // A daemon's result sits in ROOT/outbox/<name>, its original in ROOT/done/.
-    let in_done = record["source"]["file"]
-        .as_str()
-        .and_then(|file| Some(dir.parent()?.parent()?.join("done").join(file)));
-    let bundled = recorded.is_none() && record["source"]["file"] == SAMPLE_NAME;
+    let in_done = dir
+        .parent()
+        .and_then(Path::parent)
+        .map(|root| root.join("done").join(&source.file));
+    let bundled = recorded.is_none() && source.file == SAMPLE_NAME;
     let original = match (&args.original, &recorded, &in_done) {
         (Some(path), _, _) => load_solid(path)?.mesh,
         (None, Some(path), _) if path.is_file() => load_solid(path)?.mesh,
@@ -188,26 +187,18 @@ fn from_result(args: &VerifyArgs, config: &Config) -> anyhow::Result<Target> {
                 .unwrap_or_default()
         ),
     };
-    let settings = &record["settings"];
-    let defaults = OverhangOptions::default();
-    let overhang = defaults
-        .with_critical_angle_deg(
-            settings["critical_angle_deg"]
-                .as_f64()
-                .unwrap_or(defaults.critical_angle_deg),
-        )
-        .with_bed_tolerance_mm(
-            settings["bed_tolerance_mm"]
-                .as_f64()
-                .unwrap_or(defaults.bed_tolerance_mm),
-        );
+    let settings = &record.settings;
+    let overhang = OverhangOptions::default()
+        .with_critical_angle_deg(settings.critical_angle_deg)
+        .with_bed_tolerance_mm(settings.bed_tolerance_mm);
     // The pieces were cut for the recorded printer (none recorded: no limit).
-    let build_volume = vec3(&settings["build_volume_mm"]);
+    let build_volume = settings.build_volume_mm;
     let build_volume_mm = build_volume.unwrap_or(config.search.build_volume_mm);
-    let model = record["source"]["file"]
-        .as_str()
-        .map(|f| model_name(Path::new(f)))
-        .unwrap_or_else(|| model_name(&dir));
+    let model = if source.file.is_empty() {
+        model_name(&dir)
+    } else {
+        model_name(Path::new(&source.file))
+    };
     Ok(Target {
         original,
         pose: PoseOptions::default()
@@ -220,15 +211,6 @@ fn from_result(args: &VerifyArgs, config: &Config) -> anyhow::Result<Target> {
     })
 }
 
-fn vec3(v: &Value) -> Option<[f64; 3]> {
-    let a = v.as_array()?;
-    Some([
-        a.first()?.as_f64()?,
-        a.get(1)?.as_f64()?,
-        a.get(2)?.as_f64()?,
-    ])
-}
-
 /// The report `--json` prints: the saving's figures at the top level (`null` when
 /// not measured), then the record's `slicing` section as written.
 fn report_json(target: &Target, sliced: &Sliced) -> Value {
@@ -236,7 +218,7 @@ fn report_json(target: &Target, sliced: &Sliced) -> Value {
         "result": target.dir.display().to_string(),
         "model": target.model,
     });
-    let slicing = slicing_json(sliced);
+    let slicing = serde_json::to_value(Slicing::from(sliced)).unwrap_or_default();
     if let (Some(o), Some(support)) = (out.as_object_mut(), slicing["support"].as_object()) {
         o.extend(support.clone());
     }

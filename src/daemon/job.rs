@@ -317,30 +317,6 @@ fn auto_print(config: &Config) -> bool {
     config.printer.as_ref().is_some_and(|p| p.auto_print)
 }
 
-/// The G-code to print from a result's `slicing` record, in order: its plates, or
-/// its pieces when it has no plates; nothing when slicing failed.
-fn prints_of(slicing: &serde_json::Value) -> Vec<String> {
-    if slicing["status"] != "ok" {
-        return Vec::new();
-    }
-    let files = |key: &str| -> Vec<String> {
-        slicing[key]
-            .as_array()
-            .map(|list| {
-                list.iter()
-                    .filter_map(|p| p["gcode"].as_str().map(str::to_owned))
-                    .collect()
-            })
-            .unwrap_or_default()
-    };
-    let plates = files("plates");
-    if plates.is_empty() {
-        files("pieces")
-    } else {
-        plates
-    }
-}
-
 /// Queues a copy of each print of the computed result for the printer, before the
 /// result is published: `print/<job id>-NN/`, so doing it again after a crash finds
 /// what was already queued instead of queueing it twice. The marker [`QUEUED`] says
@@ -348,8 +324,9 @@ fn prints_of(slicing: &serde_json::Value) -> Vec<String> {
 fn queue_prints(folders: &Folders, job: &Job) -> Result<Vec<Job>, FolderError> {
     let built = job.dir.join(OUT).join(job.model());
     let marker = job.dir.join(QUEUED);
-    let record = crate::report::read_record(&built).ok();
-    let prints = record.map(|r| prints_of(&r["slicing"])).unwrap_or_default();
+    // No readable record: nothing was sliced that could be printed.
+    let record = crate::report::Record::read(&built).ok();
+    let prints = record.as_ref().map(|r| r.prints()).unwrap_or_default();
     let mut queued = Vec::with_capacity(prints.len());
     for (k, file) in prints.iter().enumerate() {
         let id = format!("{}-{:02}", job.id, k + 1);
@@ -599,9 +576,9 @@ mod tests {
             )
             .unwrap();
         }
-        let record = serde_json::json!({"slicing": {"status": "ok", "pieces": [], "plates": [
-            {"gcode": "gcode/m-plate-1.gcode"}, {"gcode": "gcode/m-plate-2.gcode"}]}});
-        std::fs::write(built.join("assembly.json"), record.to_string()).unwrap();
+        crate::report::tests::sliced_record(&["gcode/m-plate-1.gcode", "gcode/m-plate-2.gcode"])
+            .write(&built)
+            .unwrap();
         // The crash came while the second plate was being copied.
         std::fs::create_dir_all(f.print.join("1-1-000007-01")).unwrap();
         std::fs::write(f.print.join("1-1-000007-01/m-plate-1.gcode"), b"G1 X1\n").unwrap();
@@ -623,16 +600,5 @@ mod tests {
         );
         assert_eq!(names(&f.outbox), ["m"]);
         assert!(names(&f.work).is_empty());
-    }
-
-    #[test]
-    fn prints_are_the_plates_or_else_the_pieces() {
-        let plates = serde_json::json!({"status": "ok",
-            "pieces": [{"gcode": "gcode/a-01.gcode"}], "plates": [{"gcode": "gcode/a-plate-1.gcode"}]});
-        assert_eq!(prints_of(&plates), ["gcode/a-plate-1.gcode"]);
-        let pieces = serde_json::json!({"status": "ok",
-            "pieces": [{"gcode": "gcode/a-01.gcode"}, {"gcode": "gcode/a-02.gcode"}], "plates": []});
-        assert_eq!(prints_of(&pieces), ["gcode/a-01.gcode", "gcode/a-02.gcode"]);
-        assert!(prints_of(&serde_json::json!({"status": "failed", "reason": "x"})).is_empty());
     }
 }

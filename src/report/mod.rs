@@ -3,17 +3,21 @@
 //!
 //! Knows nothing of the search's internals: it reads a finished [`Decomposition`].
 
-mod json;
 mod pictures;
+mod record;
 mod render;
 mod sheet;
 mod steps;
 
 use std::path::{Path, PathBuf};
 
-pub use json::{assembly_json, slicing_json};
 pub use pictures::{
     PICTURE_SIZE, PictureOptions, Pictures, colour_hex, piece_colour, render_pictures,
+};
+pub use record::{
+    Cut, FORMAT, Join, LabelRecord, OriginalRecord, ParetoPoint, PicturesRecord, PieceGcodeRecord,
+    PieceRecord, PlateGcodeRecord, RECORD_FILE, Record, RecordError, RestsOn, Settings,
+    SlicedRecord, Slicing, Source, SourceOverhang, StepRecord, SupportRecord, VERSION,
 };
 pub use sheet::{assembly_html, duration_text};
 pub use steps::{Step, assembly_steps};
@@ -28,6 +32,9 @@ pub enum ReportError {
     /// The result folder exists and replacing it was not asked for.
     #[error("{} already exists (pass --force to replace it)", .0.display())]
     Exists(PathBuf),
+    /// The record could not be read or written.
+    #[error(transparent)]
+    Record(#[from] RecordError),
     /// A picture could not be drawn.
     #[error("cannot draw the assembly pictures: {0}")]
     Picture(String),
@@ -130,23 +137,11 @@ fn fill(
         std::fs::write(&path, png).map_err(io(&path))?;
     }
     // The sheet is drawn from the record alone, so the two can never disagree.
-    let json = assembly_json(d, model, source_file, config);
-    let path = dir.join("assembly.json");
-    let text = serde_json::to_string_pretty(&json).unwrap_or_default() + "\n";
-    std::fs::write(&path, text).map_err(io(&path))?;
+    let record = Record::new(d, model, source_file, config);
+    record.write(dir)?;
     let path = dir.join("assembly.html");
-    std::fs::write(&path, assembly_html(&json)).map_err(io(&path))?;
+    std::fs::write(&path, assembly_html(&record)).map_err(io(&path))?;
     Ok(())
-}
-
-/// The record of the result in `dir` (its `assembly.json`).
-pub fn read_record(dir: &Path) -> Result<serde_json::Value, ReportError> {
-    let path = dir.join("assembly.json");
-    let text = std::fs::read_to_string(&path).map_err(io(&path))?;
-    serde_json::from_str(&text).map_err(|e| ReportError::Io {
-        path,
-        source: std::io::Error::new(std::io::ErrorKind::InvalidData, e),
-    })
 }
 
 /// Records in the result in `dir` how slicing it went, and draws the sheet again from
@@ -155,26 +150,56 @@ pub fn read_record(dir: &Path) -> Result<serde_json::Value, ReportError> {
 /// A failure where an earlier slicing succeeded and its `gcode/` is still there leaves
 /// that record as it is, since it still describes the G-code: returns `false` then.
 pub fn record_slicing(dir: &Path, outcome: Result<&Sliced, &str>) -> Result<bool, ReportError> {
-    let mut json = read_record(dir)?;
+    let mut record = Record::read(dir)?;
     let slicing = match outcome {
-        Ok(sliced) => slicing_json(sliced),
+        Ok(sliced) => Slicing::from(sliced),
         Err(_)
-            if json["slicing"]["status"] == "ok"
+            if matches!(record.slicing, Some(Slicing::Ok(_)))
                 && dir.join(crate::slicing::GCODE_DIR).is_dir() =>
         {
             return Ok(false);
         }
-        Err(reason) => json::slicing_failed_json(reason),
+        Err(reason) => Slicing::failed(reason),
     };
-    if let Some(o) = json.as_object_mut() {
-        o.insert("slicing".to_owned(), slicing);
-    }
-    let text = serde_json::to_string_pretty(&json).unwrap_or_default() + "\n";
-    replace_file(&dir.join("assembly.json"), text.as_bytes())?;
-    replace_file(&dir.join("assembly.html"), assembly_html(&json).as_bytes())?;
+    record.slicing = Some(slicing);
+    record.write(dir)?;
+    replace_file(
+        &dir.join("assembly.html"),
+        assembly_html(&record).as_bytes(),
+    )?;
     Ok(true)
 }
 
 fn replace_file(path: &Path, bytes: &[u8]) -> Result<(), ReportError> {
     crate::atomic::write_file(path, bytes).map_err(io(path))
+}
+
+#[cfg(test)]
+pub(crate) mod tests {
+    use super::{PlateGcodeRecord, Record, Slicing};
+
+    /// The bundled sample's record as `cleave verify` wrote it before records had a
+    /// version.
+    pub(crate) const SLICED_V0: &str = include_str!("../../tests/fixtures/assembly-v0-sliced.json");
+
+    /// A real sliced record whose prints are plates with the given G-code files.
+    pub(crate) fn sliced_record(plates: &[&str]) -> Record {
+        let mut record = Record::parse(SLICED_V0, "fixture".as_ref()).unwrap();
+        let Some(Slicing::Ok(s)) = &mut record.slicing else {
+            panic!("the fixture was sliced");
+        };
+        s.plates = plates
+            .iter()
+            .enumerate()
+            .map(|(k, gcode)| PlateGcodeRecord {
+                plate: k + 1,
+                gcode: (*gcode).to_owned(),
+                pieces: vec![k + 1],
+                filament_mm: 1000.0,
+                filament_cm3: 2.4,
+                time_s: Some(60.0),
+            })
+            .collect();
+        record
+    }
 }

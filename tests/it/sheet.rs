@@ -3,10 +3,14 @@ use std::path::Path;
 use assert_cmd::Command;
 use cleave::decompose::{DecomposeConfig, apply_genome};
 use cleave::mesh::{Mesh, check_closed, read_stl};
+use cleave::printability::{OverhangOptions, overhang_area};
+use cleave::report::{Record, RestsOn, write_result};
 use cleave::search::genome_from_genes;
+use glam::DVec3;
 use serde_json::Value;
 
 use crate::browser::{check_page, chromium};
+use crate::slicer::prusa_slicer;
 use crate::util::{sample, solid};
 
 /// Three cuts through the sample: pieces with one, two and three cut faces.
@@ -179,10 +183,128 @@ fn engraved_numbers_keep_pieces_closed_and_take_only_their_recess() {
             "{name}: only {engraved} of {} engraved",
             labelled.pieces.len()
         );
-        let total: f64 = labelled.pieces.iter().map(|p| p.overhang_mm2).sum();
-        assert!(
-            (total - labelled.overhang_mm2).abs() < 1e-9,
-            "the reported overhang counts the labels"
-        );
     }
+}
+
+/// The fixtures the record keeps its keys and values against: what `cleave decompose`
+/// and `cleave verify` wrote for the bundled sample before records had a version.
+fn fixture(name: &str) -> Value {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/fixtures")
+        .join(name);
+    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
+}
+
+/// A record without what changes from run to run or came with the version.
+fn without_timings(mut v: Value) -> Value {
+    let o = v.as_object_mut().unwrap();
+    for key in ["format", "version", "wall_s"] {
+        o.shift_remove(key);
+    }
+    if let Some(s) = o.get_mut("slicing").and_then(Value::as_object_mut) {
+        s.shift_remove("wall_s");
+    }
+    v
+}
+
+/// The differences between two records, one line each, for a readable failure.
+fn differences(old: &Value, new: &Value, at: &str, out: &mut Vec<String>) {
+    match (old, new) {
+        (Value::Object(a), Value::Object(b)) => {
+            for (k, va) in a {
+                match b.get(k) {
+                    Some(vb) => differences(va, vb, &format!("{at}.{k}"), out),
+                    None => out.push(format!("{at}.{k} is gone")),
+                }
+            }
+            for k in b.keys().filter(|k| !a.contains_key(*k)) {
+                out.push(format!("{at}.{k} is new"));
+            }
+        }
+        (Value::Array(a), Value::Array(b)) if a.len() == b.len() => {
+            for (i, (va, vb)) in a.iter().zip(b).enumerate() {
+                differences(va, vb, &format!("{at}[{i}]"), out);
+            }
+        }
+        _ if old != new => out.push(format!("{at}: {old} became {new}")),
+        _ => {}
+    }
+}
+
+fn assert_same_record(old: Value, new: Value) {
+    let (old, new) = (without_timings(old), without_timings(new));
+    let mut diff = Vec::new();
+    differences(&old, &new, "", &mut diff);
+    assert!(diff.is_empty(), "{}", diff.join("\n"));
+    // The order of the keys too, as a reader of the text sees it.
+    assert_eq!(
+        serde_json::to_string(&old).unwrap(),
+        serde_json::to_string(&new).unwrap()
+    );
+}
+
+#[test]
+fn the_sample_record_keeps_the_keys_and_values_it_had_before_it_had_a_version() {
+    let dir = tempfile::tempdir().unwrap();
+    cleave()
+        .arg("decompose")
+        .arg("--out")
+        .arg(dir.path())
+        .assert()
+        .success();
+    let result = dir.path().join("bunny_10pct");
+    let written = record(&result);
+    assert_eq!(written["format"], "cleave-assembly");
+    assert_eq!(written["version"], 1);
+    assert_same_record(fixture("assembly-v0.json"), written);
+    let Some(_) = prusa_slicer() else { return };
+    cleave().arg("verify").arg(&result).assert().success();
+    assert_same_record(fixture("assembly-v0-sliced.json"), record(&result));
+}
+
+#[test]
+fn each_engraved_piece_records_the_overhang_of_its_engraved_mesh() {
+    let model = cleave::mesh::into_solid(read_stl(&sample()).unwrap().mesh).unwrap();
+    let genes: Vec<f64> = THREE_CUTS
+        .split(',')
+        .map(|g| g.trim().parse().unwrap())
+        .collect();
+    let (labelled, plain) = labelled_and_plain(&model, &genes);
+    let dir = tempfile::tempdir().unwrap();
+    let config = DecomposeConfig {
+        simplify: 1.0,
+        ..DecomposeConfig::default()
+    };
+    let result = write_result(dir.path(), "m", &sample(), &labelled, &config, false).unwrap();
+    let record = Record::read(&result).unwrap();
+    let opts = OverhangOptions::default()
+        .with_critical_angle_deg(record.settings.critical_angle_deg)
+        .with_bed_tolerance_mm(record.settings.bed_tolerance_mm);
+    let mut on_the_bed = 0;
+    for (p, before) in record.pieces.iter().zip(&plain.pieces) {
+        let Some(label) = &p.label else { continue };
+        // The file as printed (single-precision STL), measured afresh.
+        let mesh = read_stl(&result.join(&p.file)).unwrap().mesh;
+        let fresh = overhang_area(&mesh, DVec3::Z, &opts);
+        assert!(
+            (fresh - p.overhang_mm2).abs() <= 1e-3 + 1e-6 * fresh,
+            "piece {}: recorded {} mm², its mesh has {fresh} mm²",
+            p.id,
+            p.overhang_mm2
+        );
+        // A number in the face that rests on the bed has a ceiling over the bed.
+        if p.rests_on == RestsOn::Cut(label.cut) {
+            on_the_bed += 1;
+            assert!(
+                p.overhang_mm2 > before.overhang_mm2 + 0.1,
+                "piece {}: engraved in its bed face, {} mm² against {} mm² plain",
+                p.id,
+                p.overhang_mm2,
+                before.overhang_mm2
+            );
+        }
+    }
+    assert!(on_the_bed > 0, "no number went into a bed face");
+    let total: f64 = record.pieces.iter().map(|p| p.overhang_mm2).sum();
+    assert!((total - record.overhang_mm2).abs() < 1e-3);
 }
