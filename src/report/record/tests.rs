@@ -213,3 +213,61 @@ fn every_key_the_readme_documents_is_written() {
     assert!(!has(&sliced, "pieces[].no_such_key"));
     assert!(!has(&sliced, "source.overhang_mm2.no_such_key"));
 }
+
+#[test]
+fn slicing_figures_are_numbered_from_1_and_rounded_as_before() {
+    use crate::slicer::GcodeStats;
+    use crate::slicing::{PieceGcode, PlateGcode, Sliced};
+    let stats = |filament_mm: f64, support_mm: f64, time_s: Option<f64>| GcodeStats {
+        filament_mm,
+        support_mm,
+        time_s,
+        ..GcodeStats::default()
+    };
+    let sliced = Sliced {
+        slicer: "PrusaSlicer-2.5.0".into(),
+        profile: Some("p/x.ini".into()),
+        pieces: vec![
+            PieceGcode {
+                file: "gcode/m-01.gcode".into(),
+                stats: stats(1234.56789, 0.0, Some(725.4)),
+                with_support: Some(stats(1250.0, 23.4567, Some(800.0))),
+            },
+            PieceGcode {
+                file: "gcode/m-02.gcode".into(),
+                stats: stats(2000.004, 0.0, None),
+                with_support: Some(stats(2010.0, 11.1111, None)),
+            },
+        ],
+        plates: vec![PlateGcode {
+            file: "gcode/m-plate-1.gcode".into(),
+            pieces: vec![0, 1],
+            stats: stats(3234.5678, 0.0, Some(7300.6)),
+        }],
+        original: Some(stats(9876.54321, 3456.789, Some(29927.4))),
+        original_as_given: Some(stats(9000.0, 500.0, None)),
+        wall_s: 167.3749,
+    };
+    let written = serde_json::to_value(Slicing::from(&sliced)).unwrap();
+    let expected = serde_json::json!({
+        "status": "ok", "slicer": "PrusaSlicer-2.5.0", "profile": "p/x.ini", "wall_s": 167.37,
+        "pieces": [
+            {"piece": 1, "gcode": "gcode/m-01.gcode", "filament_mm": 1234.57, "filament_cm3": 2.969,
+             "time_s": 725.0, "support_cm3": 0.056},
+            {"piece": 2, "gcode": "gcode/m-02.gcode", "filament_mm": 2000.0, "filament_cm3": 4.811,
+             "time_s": null, "support_cm3": 0.027},
+        ],
+        "plates": [{"plate": 1, "gcode": "gcode/m-plate-1.gcode", "pieces": [1, 2],
+                    "filament_mm": 3234.57, "filament_cm3": 7.78, "time_s": 7301.0}],
+        "original": {"filament_mm": 9876.54, "filament_cm3": 23.756, "time_s": 29927.0,
+                     "support_cm3": 8.315},
+        "support": {"support_before_cm3": 8.315, "support_as_given_cm3": 1.203,
+                    "support_after_cm3": 0.083, "saving_cm3": 8.231, "saving_pct": 99.0,
+                    "filament_before_cm3": 23.756, "filament_after_cm3": 7.78,
+                    "time_before_s": 29927.0, "time_after_s": 725.0},
+    });
+    assert_eq!(
+        serde_json::to_string(&written).unwrap(),
+        serde_json::to_string(&expected).unwrap()
+    );
+}
