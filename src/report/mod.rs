@@ -15,9 +15,10 @@ pub use pictures::{
     PICTURE_SIZE, PictureOptions, Pictures, colour_hex, piece_colour, render_pictures,
 };
 pub use record::{
-    Cut, FORMAT, Join, LabelRecord, OriginalRecord, ParetoPoint, PicturesRecord, PieceGcodeRecord,
-    PieceRecord, PlateGcodeRecord, RECORD_FILE, Record, RecordError, RestsOn, Settings,
-    SlicedRecord, Slicing, Source, SourceOverhang, StepRecord, SupportRecord, VERSION,
+    CutRecord, FORMAT, Join, LabelRecord, OriginalRecord, ParetoPoint, PicturesRecord,
+    PieceGcodeRecord, PieceRecord, PlateGcodeRecord, RECORD_FILE, Record, RecordError, RestsOn,
+    SettingsRecord, SlicedRecord, Slicing, SourceOverhang, SourceRecord, StepRecord, SupportRecord,
+    VERSION,
 };
 pub use sheet::{assembly_html, duration_text};
 pub use steps::{Step, assembly_steps};

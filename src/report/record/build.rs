@@ -5,9 +5,9 @@ use std::path::Path;
 use glam::DVec3;
 
 use super::{
-    Cut, Join, LabelRecord, OriginalRecord, ParetoPoint, PicturesRecord, PieceGcodeRecord,
-    PieceRecord, PlateGcodeRecord, Record, RestsOn, Settings, SlicedRecord, Slicing, Source,
-    SourceOverhang, StepRecord, SupportRecord,
+    CutRecord, Join, LabelRecord, OriginalRecord, ParetoPoint, PicturesRecord, PieceGcodeRecord,
+    PieceRecord, PlateGcodeRecord, Record, RestsOn, SettingsRecord, SlicedRecord, Slicing,
+    SourceOverhang, SourceRecord, StepRecord, SupportRecord,
 };
 use crate::decompose::{DecomposeConfig, Decomposition, Piece};
 use crate::report::{
@@ -83,7 +83,7 @@ impl Record {
             .collect();
         let overhang = config.objective.pose.overhang;
         Record {
-            source: Source {
+            source: SourceRecord {
                 file: source_file
                     .file_name()
                     .map(|n| n.to_string_lossy().into_owned())
@@ -103,7 +103,7 @@ impl Record {
             },
             method: config.search.method,
             seed: config.search.seed,
-            settings: Settings {
+            settings: SettingsRecord {
                 max_cuts: config.search.max_cuts,
                 cmaes_seeded: config.search.cmaes_seeded,
                 population: config.search.population,
@@ -121,7 +121,7 @@ impl Record {
             cuts: d
                 .cuts
                 .iter()
-                .map(|c| Cut {
+                .map(|c| CutRecord {
                     point: vec3(c.point, 9),
                     normal: vec3(c.normal, 12),
                 })

@@ -69,19 +69,19 @@ pub enum RecordError {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Record {
     /// The model that was cut.
-    pub source: Source,
+    pub source: SourceRecord,
     /// The optimiser that searched.
     pub method: Method,
     /// The search's random seed.
     pub seed: u64,
     /// The settings the run used, so it can be repeated.
-    pub settings: Settings,
+    pub settings: SettingsRecord,
     /// Fitness evaluations.
     pub evaluations: u64,
     /// Wall-clock time of the whole job (s, 3 decimals).
     pub wall_s: f64,
     /// The chosen cuts, in the model's frame.
-    pub cuts: Vec<Cut>,
+    pub cuts: Vec<CutRecord>,
     /// The pieces, numbered from 1.
     pub pieces: Vec<PieceRecord>,
     /// The assembly order.
@@ -103,7 +103,7 @@ pub struct Record {
 
 /// The model that was cut.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct Source {
+pub struct SourceRecord {
     /// Its file name.
     pub file: String,
     /// Where it was when cut (absolute), so `cleave verify` can find it again; `None`
@@ -130,7 +130,7 @@ pub struct SourceOverhang {
 
 /// The settings of the run.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
-pub struct Settings {
+pub struct SettingsRecord {
     /// Most cuts the search tried.
     pub max_cuts: usize,
     /// Whether CMA-ES started from the previous cut count's best.
@@ -157,7 +157,7 @@ pub struct Settings {
 
 /// One cut plane, in the model's frame.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
-pub struct Cut {
+pub struct CutRecord {
     /// A point of the plane (mm).
     pub point: [f64; 3],
     /// Its unit normal.
