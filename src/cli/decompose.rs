@@ -13,7 +13,7 @@ use cleave::input::parse_model;
 use cleave::mesh::Mesh;
 use cleave::names::result_name_of;
 use cleave::pipeline::{self, PipelineError, Request, Source};
-use cleave::report::{assembly_json, write_result};
+use cleave::report::{Record, write_result};
 use cleave::search::{CutGenome, Method, genome_from_genes};
 use cleave::settings::{SearchSettings, limits};
 use serde_json::json;
@@ -288,7 +288,6 @@ fn run_single(
     finish(
         args.json,
         &path,
-        &name,
         &published.dir,
         &published.decomposition,
         &config,
@@ -311,7 +310,7 @@ pub(crate) fn run_apply(args: ApplyArgs) -> anyhow::Result<()> {
     match &args.out {
         Some(out) => {
             let dir = write_result(out, &name, &path, &d, &config, args.job.force)?;
-            finish(args.json, &path, &name, &dir, &d, &config)
+            finish(args.json, &path, &dir, &d, &config)
         }
         None if args.json => print_json(&objective_json(&d)),
         None => {
@@ -343,13 +342,14 @@ fn refuse_existing(out: &Path, force: bool, name: &str) -> anyhow::Result<()> {
 fn finish(
     json: bool,
     path: &Path,
-    name: &str,
     dir: &Path,
     d: &Decomposition,
     config: &DecomposeConfig,
 ) -> anyhow::Result<()> {
     if json {
-        return print_json(&assembly_json(d, name, path, config));
+        // What was written, read back through the same types.
+        print!("{}", Record::read(dir)?.to_json());
+        return Ok(());
     }
     let best = d.source.overhang_best_pose_mm2;
     println!(
@@ -402,27 +402,18 @@ fn parse_genome(s: &str) -> anyhow::Result<CutGenome> {
 }
 
 fn genome_from(path: &Path, k: usize) -> anyhow::Result<CutGenome> {
-    let text =
-        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
-    let v: serde_json::Value =
-        serde_json::from_str(&text).with_context(|| format!("{} is not JSON", path.display()))?;
-    let front = v["pareto"]
-        .as_array()
-        .with_context(|| format!("{} has no pareto front", path.display()))?;
-    let s = front.get(k).with_context(|| {
+    let record = Record::read_file(path)?;
+    let s = record.pareto.get(k).with_context(|| {
         format!(
             "{} has {} solutions; --solution {k} is not one",
             path.display(),
-            front.len()
+            record.pareto.len()
         )
     })?;
-    let genes: Vec<String> = s["genome"]
-        .as_array()
-        .map(|g| g.iter().map(|x| x.to_string()).collect())
-        .unwrap_or_default();
-    if genes.is_empty() {
+    if s.genome.is_empty() {
         return Ok(Vec::new());
     }
+    let genes: Vec<String> = s.genome.iter().map(ToString::to_string).collect();
     parse_genome(&genes.join(","))
 }
 

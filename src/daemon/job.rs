@@ -26,6 +26,7 @@ use super::claim::{claimed_folders, crash_point, file_failure};
 use super::folders::{FolderError, Folders, at, free_name, move_into, write_atomic};
 use crate::pipeline::Progress;
 use crate::pipeline::{self, Event, PipelineError, Request, SliceOutcome, SliceWith, Source};
+use crate::report::Record;
 use crate::settings::Config;
 
 /// The marker left once a result is in the outbox.
@@ -359,37 +360,14 @@ fn is_complete(dir: &Path) -> bool {
 
 /// Whether a complete result's record says its pieces keep every constraint.
 fn is_feasible(dir: &Path) -> bool {
-    crate::report::read_record(dir).is_ok_and(|r| r["feasible"] != false)
+    Record::read(dir).is_ok_and(|r| r.feasible)
 }
 
-/// The G-code to print from a result's `slicing` record, in order: its plates, or its
-/// pieces when it has no plates; nothing when slicing failed.
-fn prints_of(slicing: &serde_json::Value) -> Vec<String> {
-    if slicing["status"] != "ok" {
-        return Vec::new();
-    }
-    let files = |key: &str| -> Vec<String> {
-        slicing[key]
-            .as_array()
-            .map(|list| {
-                list.iter()
-                    .filter_map(|p| p["gcode"].as_str().map(str::to_owned))
-                    .collect()
-            })
-            .unwrap_or_default()
-    };
-    let plates = files("plates");
-    if plates.is_empty() {
-        files("pieces")
-    } else {
-        plates
-    }
-}
-
-/// The G-code a complete result's record says to print, in order.
+/// The G-code a complete result's record says to print, in order (none when its
+/// record cannot be read: nothing was sliced that could be printed).
 fn recorded_prints(dir: &Path) -> Vec<String> {
-    crate::report::read_record(dir)
-        .map(|r| prints_of(&r["slicing"]))
+    Record::read(dir)
+        .map(|r| r.prints().into_iter().map(str::to_owned).collect())
         .unwrap_or_default()
 }
 
@@ -493,9 +471,9 @@ mod tests {
             )
             .unwrap();
         }
-        let record = serde_json::json!({"slicing": {"status": "ok", "pieces": [], "plates": [
-            {"gcode": "gcode/m-plate-1.gcode"}, {"gcode": "gcode/m-plate-2.gcode"}]}});
-        std::fs::write(built.join("assembly.json"), record.to_string()).unwrap();
+        crate::report::tests::sliced_record(&["gcode/m-plate-1.gcode", "gcode/m-plate-2.gcode"])
+            .write(&built)
+            .unwrap();
         // The crash came while the second plate was being copied.
         std::fs::create_dir_all(f.print.join("1-1-000007-01")).unwrap();
         std::fs::write(f.print.join("1-1-000007-01/m-plate-1.gcode"), b"G1 X1\n").unwrap();
@@ -517,16 +495,5 @@ mod tests {
         );
         assert_eq!(names(&f.outbox), ["m"]);
         assert!(names(&f.work).is_empty());
-    }
-
-    #[test]
-    fn prints_are_the_plates_or_else_the_pieces() {
-        let plates = serde_json::json!({"status": "ok",
-            "pieces": [{"gcode": "gcode/a-01.gcode"}], "plates": [{"gcode": "gcode/a-plate-1.gcode"}]});
-        assert_eq!(prints_of(&plates), ["gcode/a-plate-1.gcode"]);
-        let pieces = serde_json::json!({"status": "ok",
-            "pieces": [{"gcode": "gcode/a-01.gcode"}, {"gcode": "gcode/a-02.gcode"}], "plates": []});
-        assert_eq!(prints_of(&pieces), ["gcode/a-01.gcode", "gcode/a-02.gcode"]);
-        assert!(prints_of(&serde_json::json!({"status": "failed", "reason": "x"})).is_empty());
     }
 }
