@@ -427,16 +427,17 @@ mod tests {
     #[test]
     fn recovery_finishes_what_was_computed_and_redoes_the_rest() {
         let (_d, f) = folders();
-        // Computing: the input and a half-built result, one built but still slicing.
+        // Computing: the input and a half-built result under its hidden name.
         let computing = f.work.join("1-1-0");
-        std::fs::create_dir_all(computing.join("out/.m.partial-1")).unwrap();
-        std::fs::create_dir_all(computing.join("stage/m/.gcode.partial-1")).unwrap();
-        std::fs::write(computing.join("stage/m/assembly.json"), b"{}").unwrap();
+        std::fs::create_dir_all(computing.join("out/.m.1-0.partial/gcode")).unwrap();
+        std::fs::write(computing.join("out/.m.1-0.partial/assembly.json"), b"{}").unwrap();
         std::fs::write(computing.join("m.stl"), b"x").unwrap();
         // Computed: a complete result not yet published.
         let computed = f.work.join("1-1-1");
         std::fs::create_dir_all(computed.join("out/n")).unwrap();
-        std::fs::write(computed.join("out/n/assembly.json"), b"{}").unwrap();
+        crate::report::tests::sliced_record(&[])
+            .write(&computed.join("out/n"))
+            .unwrap();
         std::fs::write(computed.join("n.stl"), b"y").unwrap();
         // Published, the original not yet moved.
         let published = f.work.join("1-1-2");
@@ -446,15 +447,23 @@ mod tests {
         std::fs::create_dir_all(f.outbox.join("p")).unwrap();
         // Claimed into a folder, crashed before the rename.
         std::fs::create_dir_all(f.work.join("1-1-3")).unwrap();
+        // Computed, but its pieces do not fit: never published, run again to fail.
+        let infeasible = f.work.join("1-1-4");
+        let mut record = crate::report::tests::sliced_record(&[]);
+        record.feasible = false;
+        std::fs::create_dir_all(infeasible.join("out/q")).unwrap();
+        record.write(&infeasible.join("out/q")).unwrap();
+        std::fs::write(infeasible.join("q.stl"), b"w").unwrap();
 
         let r = recover(&f, false).unwrap();
         assert!(matches!(&r[0], Recovered::Redo(j) if j.name == "m.stl"));
         assert!(matches!(&r[1], Recovered::Finished(j) if j.name == "n.stl"));
         assert!(matches!(&r[2], Recovered::Finished(j) if j.name == "p.stl"));
         assert!(matches!(&r[3], Recovered::Removed(_)));
+        assert!(matches!(&r[4], Recovered::Redo(j) if j.name == "q.stl"));
         assert_eq!(names(&f.outbox), vec!["n", "p"]);
         assert_eq!(names(&f.done), vec!["n.stl", "p.stl"]);
-        assert_eq!(names(&f.work), vec!["1-1-0"]);
+        assert_eq!(names(&f.work), vec!["1-1-0", "1-1-4"]);
     }
 
     #[test]

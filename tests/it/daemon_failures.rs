@@ -92,7 +92,11 @@ fn a_very_long_file_name_is_processed_and_a_broken_one_fails_with_its_note() {
     d.wait_for("both", Duration::from_secs(60), |d| {
         d.names("work").is_empty() && d.names("done").len() == 1 && d.names("failed").len() == 2
     });
-    assert_eq!(d.names("done"), [good.as_str()], "the original keeps its name");
+    assert_eq!(
+        d.names("done"),
+        [good.as_str()],
+        "the original keeps its name"
+    );
     let results = d.names("outbox");
     assert_eq!(results.len(), 1);
     assert!(results[0].starts_with("LLLLLLLLLL") && results[0].len() <= 150);
