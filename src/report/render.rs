@@ -365,12 +365,26 @@ mod tests {
     }
 
     #[test]
-    #[ignore = "writes /tmp/cleave_digits.png to look at"]
-    fn draw_digits_for_a_look() {
+    fn digits_leave_ink_where_they_are_drawn_and_nowhere_else() {
         let mut canvas = Canvas::new(400);
         canvas.draw_number(DVec2::new(200.0, 200.0), "0123456789", 30.0);
         canvas.draw_number(DVec2::new(100.0, 100.0), "12", 80.0);
-        std::fs::write("/tmp/cleave_digits.png", canvas.encode_png().unwrap()).unwrap();
+        let inked = |x0: u32, y0: u32, x1: u32, y1: u32| {
+            (y0..y1)
+                .flat_map(|y| (x0..x1).map(move |x| (x, y)))
+                .filter(|&(x, y)| {
+                    let p = canvas.pixmap.pixel(x, y).unwrap();
+                    (p.red(), p.green(), p.blue()) != (255, 255, 255)
+                })
+                .count()
+        };
+        assert!(inked(60, 60, 140, 140) > 100, "the large 12 is drawn");
+        assert!(
+            inked(100, 185, 300, 215) > 100,
+            "the row of digits is drawn"
+        );
+        assert_eq!(inked(0, 300, 100, 400), 0, "nothing far from the numbers");
+        assert!(canvas.encode_png().is_ok());
     }
 
     #[test]

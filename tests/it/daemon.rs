@@ -283,10 +283,15 @@ fn dropped_models_come_out_with_pieces_and_their_originals_in_done() {
 #[test]
 fn a_file_written_slowly_is_taken_only_once_complete() {
     let root = tempfile::tempdir().unwrap();
-    let d = Daemon::start(root.path(), QUICK);
+    // A settle time far above each pause (300 ms), so that a slow machine stretching
+    // a pause cannot make the daemon take the file half-written.
+    let d = Daemon::start(
+        root.path(),
+        &QUICK.replace("settle_seconds = 0.5", "settle_seconds = 2.5"),
+    );
     let bytes = std::fs::read(sample()).unwrap();
     // Written in place under its final name, in chunks, over about three seconds:
-    // each pause is shorter than the settle time, the whole far longer.
+    // each pause is far shorter than the settle time, the whole longer.
     let mut f = std::fs::File::create(d.dir("inbox").join("slow.stl")).unwrap();
     for chunk in bytes.chunks(bytes.len() / 10 + 1) {
         f.write_all(chunk).unwrap();

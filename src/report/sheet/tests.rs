@@ -238,13 +238,3 @@ fn a_join_to_several_pieces_names_them_all() {
         "piece 3 to piece 2 along cut 2 (and to piece 1 along cut 3, and to piece 4 along cut 5)."
     ));
 }
-
-/// Writes the fixture's sheet to the temp folder for a look in a browser:
-/// `cargo test --release --lib sheet -- --ignored`.
-#[test]
-#[ignore = "writes a file for viewing"]
-fn write_fixture_for_viewing() {
-    let path = std::env::temp_dir().join("sheet_fixture.html");
-    std::fs::write(&path, assembly_html(&fixture())).unwrap();
-    eprintln!("wrote {}", path.display());
-}
