@@ -155,7 +155,7 @@ pub enum PipelineError {
     Decompose(#[from] DecomposeError),
     /// No decomposition keeps every constraint; the attempted result is published in
     /// `dir` for inspection, and its record says `feasible: false`.
-    #[error("{reason}")]
+    #[error("{reason} (the attempted result is in {})", dir.display())]
     Infeasible {
         /// Where the attempted result is.
         dir: PathBuf,
@@ -311,14 +311,7 @@ fn build(
         slicing.slicer,
         slicing.options,
     );
-    let reason = outcome.as_ref().err().map(ToString::to_string);
-    record_slicing(
-        staged,
-        outcome
-            .as_ref()
-            .map_err(|_| reason.as_deref().unwrap_or_default()),
-    )
-    .map_err(PipelineError::Write)?;
+    record_slicing(staged, outcome.as_ref()).map_err(PipelineError::Write)?;
     Ok(match outcome {
         Ok(sliced) => Ok(SliceOutcome::Done(Box::new(sliced))),
         Err(e) if e.is_out_of_space() => {

@@ -17,7 +17,7 @@ use std::time::Instant;
 use anyhow::Context;
 use cleave::decompose::DecomposeConfig;
 use cleave::names::result_name_of;
-use cleave::pipeline::{self, PipelineError, Request, Source};
+use cleave::pipeline::{self, Request, Source};
 use serde_json::json;
 
 use super::progress::Reporter;
@@ -235,12 +235,7 @@ fn run_one(
         replace: opts.force,
         max_input_bytes: cleave::input::DEFAULT_MAX_INPUT_BYTES,
     };
-    let p = pipeline::run(&request, events).map_err(|e| match e {
-        PipelineError::Infeasible { dir, reason } => {
-            format!("{reason} (the attempted result is in {})", dir.display())
-        }
-        e => e.to_string(),
-    })?;
+    let p = pipeline::run(&request, events).map_err(|e| e.to_string())?;
     let d = &p.decomposition;
     Ok(Done {
         dir: p.dir,

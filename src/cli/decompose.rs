@@ -278,11 +278,6 @@ fn run_single(
                 target.display()
             )
         }
-        Err(PipelineError::Infeasible { dir, reason }) => anyhow::bail!(
-            "{}: {reason} (the attempted result is in {})",
-            path.display(),
-            dir.display()
-        ),
         Err(e) => return Err(anyhow::Error::new(e).context(path.display().to_string())),
     };
     finish(

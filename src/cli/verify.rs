@@ -132,13 +132,7 @@ fn slice_existing(
     drop(ticker);
     // The result stays whole; its record says how slicing went, unless it failed
     // where G-code from an earlier slicing is still there, which stays with its record.
-    let reason = sliced.as_ref().err().map(ToString::to_string);
-    let recorded = record_slicing(
-        &target.dir,
-        sliced
-            .as_ref()
-            .map_err(|_| reason.as_deref().unwrap_or_default()),
-    );
+    let recorded = record_slicing(&target.dir, sliced.as_ref());
     let sliced = match (sliced, recorded?) {
         (Ok(s), _) => s,
         (Err(e), true) => anyhow::bail!("{}: {e}", target.dir.display()),
@@ -186,11 +180,6 @@ fn slice_new(
             dir: Some(dir),
             source,
         }) => anyhow::bail!("{}: {source}", dir.display()),
-        Err(PipelineError::Infeasible { dir, reason }) => anyhow::bail!(
-            "{}: {reason} (the attempted result is in {})",
-            args.path.display(),
-            dir.display()
-        ),
         Err(e @ PipelineError::Exists(_)) => return Err(e.into()),
         Err(e) => return Err(anyhow::Error::new(e).context(args.path.display().to_string())),
     };

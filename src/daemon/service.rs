@@ -372,8 +372,6 @@ fn report(
     let mut s = status
         .lock()
         .unwrap_or_else(|poisoned| poisoned.into_inner());
-    s.running.retain(|r| r.job != job.id);
-    s.set_aside.retain(|r| r.job != job.id);
     match result {
         Ok(Outcome::Done(d)) => {
             attempts.remove(&job.id);

@@ -248,9 +248,16 @@ impl Status {
         }
     }
 
+    /// A job ended or was set aside: it is no longer running, nor set aside from an
+    /// earlier attempt.
+    fn forget(&mut self, job: &str) {
+        self.running.retain(|r| r.job != job);
+        self.set_aside.retain(|r| r.job != job);
+    }
+
     /// A job finished.
     pub fn finish(&mut self, job: &str, file: &str, done: &Done) {
-        self.running.retain(|r| r.job != job);
+        self.forget(job);
         self.done.push_front(Finished {
             file: file.to_owned(),
             result: done.result.display().to_string(),
@@ -274,8 +281,7 @@ impl Status {
 
     /// A job could not be ended and stays in `work/` (see [`SetAside`]).
     pub fn set_aside(&mut self, job: &str, file: &str, state: &'static str, reason: &str) {
-        self.running.retain(|r| r.job != job);
-        self.set_aside.retain(|r| r.job != job);
+        self.forget(job);
         self.set_aside.push(SetAside {
             job: job.to_owned(),
             file: file.to_owned(),
@@ -287,7 +293,7 @@ impl Status {
     /// An input failed (a job, or a file rejected from the inbox).
     pub fn fail(&mut self, job: Option<&str>, file: &str, reason: &str, moved_to: &Path) {
         if let Some(job) = job {
-            self.running.retain(|r| r.job != job);
+            self.forget(job);
         }
         self.failed.push_front(Failed {
             file: file.to_owned(),

@@ -25,7 +25,7 @@ pub use steps::{Step, assembly_steps};
 
 use crate::decompose::{DecomposeConfig, Decomposition};
 use crate::mesh::write_stl;
-use crate::slicer::Sliced;
+use crate::slicer::{Sliced, SlicingError};
 
 /// Why a result could not be written.
 #[derive(Debug, thiserror::Error)]
@@ -152,7 +152,10 @@ pub fn write_files(
 ///
 /// A failure where an earlier slicing succeeded and its `gcode/` is still there leaves
 /// that record as it is, since it still describes the G-code: returns `false` then.
-pub fn record_slicing(dir: &Path, outcome: Result<&Sliced, &str>) -> Result<bool, ReportError> {
+pub fn record_slicing(
+    dir: &Path,
+    outcome: Result<&Sliced, &SlicingError>,
+) -> Result<bool, ReportError> {
     let mut record = Record::read(dir)?;
     let slicing = match outcome {
         Ok(sliced) => Slicing::from(sliced),
@@ -162,7 +165,7 @@ pub fn record_slicing(dir: &Path, outcome: Result<&Sliced, &str>) -> Result<bool
         {
             return Ok(false);
         }
-        Err(reason) => Slicing::failed(reason),
+        Err(e) => Slicing::failed(&e.to_string()),
     };
     record.slicing = Some(slicing);
     record.write(dir)?;
