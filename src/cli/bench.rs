@@ -8,7 +8,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::Context;
 use clap::Args;
-use cleave::decompose::{DecomposeConfig, apply_genome};
+use cleave::decompose::{DecomposeConfig, Fidelity, apply_genome};
 use cleave::mesh::{Mesh, Plane, Split, snap_tolerance, split, split_pieces};
 use cleave::printability::{OverhangEvaluator, PoseOptions, best_pose};
 use cleave::report::{PICTURE_SIZE, PictureOptions, render_pictures};
@@ -130,7 +130,7 @@ pub(crate) fn run(args: BenchArgs) -> anyhow::Result<()> {
         // middle), numbers engraved, at the size the sheet uses.
         let genome = genome_from_genes(&[0.5, 0.5, 0.5, 0.0, 0.0, 0.5, 0.5, 0.5, 0.0, 0.5]);
         let config = DecomposeConfig {
-            simplify: 1.0,
+            fidelity: Fidelity::Ratio(1.0),
             ..DecomposeConfig::default()
         };
         let d = apply_genome(mesh, &genome, &config)?;

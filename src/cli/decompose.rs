@@ -30,11 +30,17 @@ pub(crate) const SAMPLE_NAME: &str = "bunny_10pct.stl";
 /// Settings shared by `decompose` and `apply`.
 #[derive(Args, Clone)]
 pub(crate) struct JobArgs {
-    /// Fraction of the vertices the search's mesh keeps (1 = search the input as given).
+    /// Search a copy of a larger model simplified to about this many triangles (a
+    /// smaller model is searched as given).
+    #[arg(long, value_name = "N", allow_negative_numbers = true,
+          default_value_t = SearchSettings::default().search_triangles,
+          value_parser = flags::whole::<usize>(limits::SEARCH_TRIANGLES))]
+    search_triangles: usize,
+    /// Instead, search a copy keeping this fraction of the vertices, whatever the
+    /// model's size (1 = search the input as given).
     #[arg(long, value_name = "RATIO", allow_negative_numbers = true,
-          default_value_t = SearchSettings::default().simplify,
           value_parser = flags::number(limits::SIMPLIFY))]
-    simplify: f64,
+    simplify: Option<f64>,
     /// The printer's build volume (mm); every piece must fit it.
     #[arg(long, value_name = "X,Y,Z", allow_hyphen_values = true,
           default_value_t = Lengths(SearchSettings::default().build_volume_mm),
@@ -59,6 +65,7 @@ impl JobArgs {
     /// The `[search]` settings these flags set; the search's own keep their defaults.
     fn settings(&self) -> SearchSettings {
         SearchSettings {
+            search_triangles: self.search_triangles,
             simplify: self.simplify,
             build_volume_mm: self.build_volume.0,
             min_piece_fraction: self.min_piece,
@@ -368,10 +375,11 @@ fn finish(
     println!("  {} evaluations in {:.1} s", d.evaluations, d.wall_s);
     for s in &d.front {
         println!(
-            "  front: {} cut{}, {:.1} mm² (search mesh)",
+            "  front: {} cut{}, {:.1} mm² ({:.1} on the search mesh)",
             s.fitness.cuts,
             if s.fitness.cuts == 1 { "" } else { "s" },
-            s.fitness.overhang_mm2
+            s.fitness.overhang_mm2,
+            s.search_fitness.overhang_mm2
         );
     }
     println!("wrote {}", dir.display());

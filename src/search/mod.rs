@@ -23,6 +23,7 @@ mod config;
 pub mod front;
 pub mod genome;
 pub mod objective;
+mod polish;
 mod run;
 
 pub use bsp::{Applied, apply_cuts};
@@ -30,4 +31,5 @@ pub use config::{Method, SearchConfig};
 pub use front::{Archive, Outcome, Progress, Solution, choose};
 pub use genome::{Cut, CutGenome, cut_genes, cut_plane, genome_from_genes};
 pub use objective::{Objective, ObjectiveConfig, Scored, ScoredPiece};
+pub use polish::{PolishConfig, polish};
 pub use run::search;

@@ -93,6 +93,8 @@ pub(crate) mod tag {
     pub const BREED: u64 = 2;
     pub const CMAES: u64 = 3;
     pub const POLISH: u64 = 4;
+    /// The polish of the chosen solution on the full mesh.
+    pub const CHOSEN_POLISH: u64 = 6;
 }
 
 #[cfg(test)]

@@ -3,9 +3,10 @@
 
 use super::config::{Method, SearchConfig};
 use super::front::{Archive, Outcome, Progress};
-use super::genome::{CutGenome, genome_from_genes};
+use super::genome::CutGenome;
 use super::nsga2::{CutVariation, Individual, Nsga2, Nsga2Config, random_genome};
 use super::objective::{Objective, evaluate_all};
+use super::polish::{PolishConfig, polish};
 use super::rng::{self, tag};
 
 /// Runs the configured search on `objective`.
@@ -84,54 +85,27 @@ fn moga(
             best_overhang_mm2: archive.best_overhang(),
         });
     }
-    let polished = polish(objective, config.seed, &mut archive);
+    let polished = polish_front(objective, config.seed, &mut archive);
     Outcome {
         front: archive.front(),
         evaluations: evaluations(&engine) + polished,
     }
 }
 
-/// Generations of the short CMA-ES that fine-tunes each front solution after NSGA-II.
-const POLISH_ITERATIONS: usize = 15;
-/// Its step size (genes are in [0, 1]): a local search around the solution.
-const POLISH_SIGMA: f64 = 0.02;
-
-/// Fine-tunes every front solution with a short, local CMA-ES and returns the
-/// evaluations it spent.
+/// Fine-tunes every feasible front solution with a short, local CMA-ES and returns
+/// the evaluations it spent.
 ///
 /// NSGA-II's Gaussian mutation explores well but rarely settles a cut exactly onto
 /// the plane that removes the last overhang; a few generations of CMA-ES around each
 /// front point do that for a small part of the budget.
-fn polish(objective: &Objective, seed: u64, archive: &mut Archive) -> u64 {
-    use super::cmaes::{CmaConfig, CmaEs};
+fn polish_front(objective: &Objective, seed: u64, archive: &mut Archive) -> u64 {
     let mut spent = 0;
     for (i, start) in archive.front().into_iter().enumerate() {
-        if start.genome.is_empty() || !start.fitness.is_feasible() {
+        if !start.fitness.is_feasible() {
             continue;
         }
-        let mut es = CmaEs::new(
-            start.genome.concat(),
-            POLISH_SIGMA,
-            CmaConfig {
-                max_iterations: POLISH_ITERATIONS,
-                tol_fun: 1e-2,
-                ..CmaConfig::default()
-            },
-        );
         let run_seed = rng::sub_seed(seed, tag::POLISH * 1000 + i as u64);
-        loop {
-            let candidates = es.ask(run_seed);
-            let genomes: Vec<CutGenome> = candidates.iter().map(|x| genome_from_genes(x)).collect();
-            let scores = evaluate_all(objective, &genomes);
-            spent += scores.len() as u64;
-            for (g, f) in genomes.iter().zip(&scores) {
-                archive.offer(g, *f);
-            }
-            let values: Vec<f64> = scores.iter().map(|f| f.penalised()).collect();
-            if es.tell(&candidates, &values).is_some() {
-                break;
-            }
-        }
+        spent += polish(objective, &start.genome, run_seed, &PolishConfig::default(), archive);
     }
     spent
 }

@@ -194,6 +194,9 @@ pub const GENERATIONS: Count = Count::new(0, 100_000);
 /// Most cuts a solution may have: 0 leaves the model uncut; more than 32 pieces is no
 /// longer a model to assemble.
 pub const MAX_CUTS: Count = Count::new(0, 32);
+/// Size of the search mesh (triangles): below a few hundred a mesh no longer has the
+/// shape of the model; above ten million one evaluation takes seconds.
+pub const SEARCH_TRIANGLES: Count = Count::new(200, 10_000_000);
 /// Fraction of the vertices the search's mesh keeps: a fraction, and not nothing.
 pub const SIMPLIFY: Span = Span::above(0.0, 1.0);
 /// The critical overhang angle: at 0 nothing overhangs, at 90 everything facing down

@@ -7,7 +7,7 @@ use std::time::Duration;
 use glam::DVec3;
 use serde::{Deserialize, Serialize};
 
-use crate::decompose::DecomposeConfig;
+use crate::decompose::{DEFAULT_SEARCH_TRIANGLES, DecomposeConfig, Fidelity};
 use crate::printability::{OverhangOptions, PoseOptions};
 use crate::search::{Method, ObjectiveConfig, SearchConfig};
 
@@ -199,8 +199,10 @@ pub struct SearchSettings {
     pub max_cuts: usize,
     /// CMA-ES as in the paper: each cut count started once at random.
     pub cmaes_paper: bool,
-    /// Fraction of the vertices the search's mesh keeps, in (0, 1].
-    pub simplify: f64,
+    /// Search a copy of a larger model simplified to about this many triangles.
+    pub search_triangles: usize,
+    /// Instead, keep this fraction of the vertices, in (0, 1], whatever the size.
+    pub simplify: Option<f64>,
     /// A face overhangs when its normal is within this angle of straight down (degrees).
     pub critical_angle_deg: f64,
     /// Faces this close to the lowest point rest on the bed (mm).
@@ -228,7 +230,11 @@ impl Default for SearchSettings {
             generations: search.generations,
             max_cuts: search.max_cuts,
             cmaes_paper: !search.cmaes_seeded,
-            simplify: job.simplify,
+            search_triangles: DEFAULT_SEARCH_TRIANGLES,
+            simplify: match job.fidelity {
+                Fidelity::Ratio(r) => Some(r),
+                Fidelity::Triangles(_) => None,
+            },
             critical_angle_deg: overhang.critical_angle_deg,
             bed_tolerance_mm: overhang.bed_tolerance_mm,
             min_piece_fraction: job.objective.min_piece_fraction,
@@ -269,7 +275,10 @@ impl SearchSettings {
                 },
                 min_piece_fraction: s.min_piece_fraction,
             },
-            simplify: s.simplify,
+            fidelity: match s.simplify {
+                Some(r) => Fidelity::Ratio(r),
+                None => Fidelity::Triangles(s.search_triangles),
+            },
             overhang_tolerance: s.overhang_tolerance,
             label_pieces: s.label_pieces,
             label: defaults.label,

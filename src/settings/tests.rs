@@ -323,6 +323,13 @@ fn every_ranged_key() -> Vec<Ranged> {
         ranged("search", "max_cuts", MAX_CUTS, &["33", "99"], &["0", "32"]),
         ranged(
             "search",
+            "search_triangles",
+            SEARCH_TRIANGLES,
+            &["199", "10000001"],
+            &["200", "10000000"],
+        ),
+        ranged(
+            "search",
             "simplify",
             SIMPLIFY,
             &["0", "1.5", "-0.5", "nan"],
@@ -516,7 +523,11 @@ fn the_example_states_every_range() {
     for r in every_ranged_key() {
         let at = lines
             .iter()
-            .position(|(s, l)| s == r.section && l.starts_with(&format!("{} = ", r.key)))
+            .position(|(s, l)| {
+                // An optional key is shown commented out, with its range all the same.
+                let l = l.strip_prefix("# ").unwrap_or(l);
+                s == r.section && l.starts_with(&format!("{} = ", r.key))
+            })
             .unwrap_or_else(|| panic!("the example has no {}.{}", r.section, r.key));
         let comment: Vec<&str> = lines[..at]
             .iter()
@@ -539,7 +550,7 @@ fn the_example_states_every_range() {
 #[test]
 fn validate_without_a_file_has_no_location() {
     let mut c = Config::default();
-    c.search.simplify = 0.0;
+    c.search.simplify = Some(0.0);
     let e = c.validate().unwrap_err();
     assert_eq!(
         e.to_string(),
@@ -611,6 +622,7 @@ fn decompose_config_maps_every_key() {
         generations = 7
         max_cuts = 3
         cmaes_paper = true
+        search_triangles = 3000
         simplify = 0.5
         critical_angle_deg = 30
         bed_tolerance_mm = 0.3
@@ -641,7 +653,7 @@ fn decompose_config_maps_every_key() {
             },
             min_piece_fraction: 0.1,
         },
-        simplify: 0.5,
+        fidelity: crate::decompose::Fidelity::Ratio(0.5),
         overhang_tolerance: 0.2,
         label_pieces: false,
         label: defaults.label,

@@ -54,7 +54,14 @@ impl SearchSettings {
         count("search.population", &limits::POPULATION, self.population)?;
         count("search.generations", &limits::GENERATIONS, self.generations)?;
         count("search.max_cuts", &limits::MAX_CUTS, self.max_cuts)?;
-        span("search.simplify", &limits::SIMPLIFY, self.simplify)?;
+        count(
+            "search.search_triangles",
+            &limits::SEARCH_TRIANGLES,
+            self.search_triangles,
+        )?;
+        if let Some(ratio) = self.simplify {
+            span("search.simplify", &limits::SIMPLIFY, ratio)?;
+        }
         span(
             "search.critical_angle_deg",
             &limits::CRITICAL_ANGLE_DEG,

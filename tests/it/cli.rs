@@ -439,7 +439,8 @@ fn max_cuts_0_leaves_the_model_uncut_with_every_other_setting_at_its_default() {
     assert_eq!(s["population"], d.population);
     assert_eq!(s["generations"], d.generations);
     assert_eq!(s["cmaes_seeded"], !d.cmaes_paper);
-    assert_eq!(s["simplify"], d.simplify);
+    assert_eq!(s["search_triangles"], d.search_triangles);
+    assert!(s["simplify"].is_null() && d.simplify.is_none());
     assert_eq!(s["critical_angle_deg"], d.critical_angle_deg);
     assert_eq!(s["bed_tolerance_mm"], d.bed_tolerance_mm);
     assert_eq!(s["min_piece_fraction"], d.min_piece_fraction);

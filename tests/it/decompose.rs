@@ -1,5 +1,5 @@
 use assert_cmd::Command;
-use cleave::decompose::{DecomposeConfig, decompose};
+use cleave::decompose::{DecomposeConfig, Fidelity, decompose};
 use cleave::mesh::{Mesh, check_closed, read_stl};
 use cleave::search::Method;
 use glam::{DMat4, DVec3};
@@ -19,7 +19,7 @@ fn quick(method: Method, seed: u64) -> DecomposeConfig {
     c.search.population = 24;
     c.search.generations = 20;
     c.search.max_cuts = 3;
-    c.simplify = 1.0;
+    c.fidelity = Fidelity::Ratio(1.0);
     // Known answers are the search's: an engraved number adds its own overhang (a
     // recess in a bed face is a bridge), tested with the labels.
     c.label_pieces = false;
@@ -32,7 +32,7 @@ fn full(method: Method, seed: u64, max_cuts: usize) -> DecomposeConfig {
     c.search.method = method;
     c.search.seed = seed;
     c.search.max_cuts = max_cuts;
-    c.simplify = 1.0;
+    c.fidelity = Fidelity::Ratio(1.0);
     c.label_pieces = false;
     c
 }

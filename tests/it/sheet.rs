@@ -116,7 +116,7 @@ fn labelled_and_plain(
 ) {
     let genome = genome_from_genes(genes);
     let mut config = DecomposeConfig {
-        simplify: 1.0,
+        fidelity: cleave::decompose::Fidelity::Ratio(1.0),
         ..DecomposeConfig::default()
     };
     let labelled = apply_genome(model, &genome, &config).unwrap();
@@ -300,7 +300,7 @@ fn each_engraved_piece_records_the_overhang_of_its_engraved_mesh() {
     let (labelled, plain) = labelled_and_plain(&model, &genes);
     let dir = tempfile::tempdir().unwrap();
     let config = DecomposeConfig {
-        simplify: 1.0,
+        fidelity: cleave::decompose::Fidelity::Ratio(1.0),
         ..DecomposeConfig::default()
     };
     let result = write_result(dir.path(), "m", &sample(), &labelled, &config, false).unwrap();

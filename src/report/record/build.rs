@@ -9,7 +9,7 @@ use super::{
     PieceRecord, PlateGcodeRecord, Record, RestsOn, SettingsRecord, SlicedRecord, Slicing,
     SourceOverhang, SourceRecord, StepRecord, SupportRecord,
 };
-use crate::decompose::{DecomposeConfig, Decomposition, Piece};
+use crate::decompose::{DecomposeConfig, Decomposition, Fidelity, Piece};
 use crate::report::{
     EXPLODED_PICTURE, MODEL_PICTURE, assembly_steps, colour_hex, piece_colour, piece_file,
     piece_picture,
@@ -72,6 +72,7 @@ impl Record {
             .map(|(i, s)| ParetoPoint {
                 cuts: s.fitness.cuts,
                 overhang_mm2: r(s.fitness.overhang_mm2, 4),
+                search_overhang_mm2: Some(r(s.search_fitness.overhang_mm2, 4)),
                 feasible: s.fitness.is_feasible(),
                 chosen: i == d.chosen_index,
                 genome: s
@@ -108,7 +109,14 @@ impl Record {
                 cmaes_seeded: config.search.cmaes_seeded,
                 population: config.search.population,
                 generations: config.search.generations,
-                simplify: config.simplify,
+                search_triangles: match config.fidelity {
+                    Fidelity::Triangles(n) => Some(n),
+                    Fidelity::Ratio(_) => None,
+                },
+                simplify: match config.fidelity {
+                    Fidelity::Ratio(r) => Some(r),
+                    Fidelity::Triangles(_) => None,
+                },
                 critical_angle_deg: overhang.critical_angle_deg,
                 bed_tolerance_mm: overhang.bed_tolerance_mm,
                 min_piece_fraction: config.objective.min_piece_fraction,

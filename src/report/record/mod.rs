@@ -139,8 +139,12 @@ pub struct SettingsRecord {
     pub population: usize,
     /// Generations.
     pub generations: usize,
-    /// Fraction of the vertices the search's mesh kept.
-    pub simplify: f64,
+    /// The search mesh's target size (triangles), when the search chose its own.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub search_triangles: Option<usize>,
+    /// Fraction of the vertices the search's mesh kept, when given instead.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub simplify: Option<f64>,
     /// Faces steeper than this from the horizontal need no support (degrees).
     pub critical_angle_deg: f64,
     /// Faces this close to the bed rest on it (mm).
@@ -280,9 +284,13 @@ pub struct StepRecord {
 pub struct ParetoPoint {
     /// Its number of cuts.
     pub cuts: u32,
-    /// Its overhang on the search mesh (mm²).
+    /// Its overhang cut from the full mesh (mm²); version-1 records written before
+    /// the front was re-scored hold the search mesh's figure here.
     pub overhang_mm2: f64,
-    /// Whether it keeps every constraint.
+    /// Its overhang on the mesh the search saw (mm²).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub search_overhang_mm2: Option<f64>,
+    /// Whether it keeps every constraint (on the full mesh).
     pub feasible: bool,
     /// Whether it is the one this result cut.
     pub chosen: bool,

@@ -1,20 +1,37 @@
-//! The whole job on one model: simplify, search, choose, cut the full mesh, pose and
-//! place every piece. Files are written by [`crate::report`].
+//! The whole job on one model: simplify, search, re-score the front on the full mesh,
+//! choose, polish, cut the full mesh, pose and place every piece. Files are written by
+//! [`crate::report`].
 
 use std::time::Instant;
 
-use glam::{DMat3, DMat4, DVec3};
+use glam::{DMat4, DVec3};
+use rayon::prelude::*;
 
-use crate::label::{Label, LabelOptions, engrave_label};
-use crate::mesh::{FaceOrigin, Mesh, Plane, simplify};
-use crate::printability::{Pose, best_pose, place_on_bed};
+use crate::label::{Label, LabelOptions};
+use crate::mesh::{Mesh, Plane};
+use crate::printability::best_pose;
+use crate::search::rng::{self, tag};
 use crate::search::{
-    CutGenome, Objective, ObjectiveConfig, Outcome, Progress, SearchConfig, Solution, choose,
-    cut_plane, search,
+    Archive, CutGenome, Fitness, Objective, ObjectiveConfig, Outcome, PolishConfig, Progress,
+    SearchConfig, choose, polish, search,
 };
+
+mod fidelity;
+mod realise;
+
+pub use fidelity::{DEFAULT_SEARCH_TRIANGLES, Fidelity};
+use realise::{number_pieces, realise};
 
 /// Share of the build volume the search on a simplified mesh keeps in reserve.
 const SIMPLIFIED_FIT_MARGIN: f64 = 0.02;
+
+/// The polish of the chosen solution: a little longer than MOGA's polish of every
+/// front point (it runs once), still local.
+const CHOSEN_POLISH: PolishConfig = PolishConfig {
+    iterations: 20,
+    sigma: 0.02,
+    tol_fun_mm2: 1e-2,
+};
 
 /// Settings of a decomposition.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
@@ -23,8 +40,8 @@ pub struct DecomposeConfig {
     pub search: SearchConfig,
     /// The objective (pose rule, build volume, minimum piece).
     pub objective: ObjectiveConfig,
-    /// Fraction of the vertices the search's mesh keeps (1 = search the input as given).
-    pub simplify: f64,
+    /// How finely the search sees the model.
+    pub fidelity: Fidelity,
     /// A solution with fewer cuts is chosen when its overhang is within this fraction of
     /// the uncut model's best-pose overhang of the least on the front.
     pub overhang_tolerance: f64,
@@ -39,12 +56,24 @@ impl Default for DecomposeConfig {
         DecomposeConfig {
             search: SearchConfig::default(),
             objective: ObjectiveConfig::default(),
-            simplify: 0.1,
+            fidelity: Fidelity::default(),
             overhang_tolerance: 0.05,
             label_pieces: true,
             label: LabelOptions::default(),
         }
     }
+}
+
+/// One solution of the front, scored on the full mesh (what its pieces will be) and on
+/// the mesh the search saw.
+#[derive(Clone, Debug, PartialEq)]
+pub struct FrontPoint {
+    /// The cuts, in insertion order (inert ones included: they shape the tree).
+    pub genome: CutGenome,
+    /// Its score on the full mesh.
+    pub fitness: Fitness,
+    /// Its score on the search mesh.
+    pub search_fitness: Fitness,
 }
 
 /// One piece ready to print.
@@ -77,6 +106,9 @@ pub struct SourceFacts {
     pub triangles: usize,
     /// Triangles of the mesh the search evaluated.
     pub search_triangles: usize,
+    /// Vertex fraction asked of the simplification (1 when the model was searched as
+    /// given).
+    pub search_fraction: f64,
     /// Whether simplification kept the mesh closed (or was not needed).
     pub simplified_closed: bool,
     /// Volume (mm³).
@@ -94,8 +126,8 @@ pub struct Decomposition {
     pub source: SourceFacts,
     /// The chosen solution's effective cuts, in the model's frame.
     pub cuts: Vec<Plane>,
-    /// The chosen solution as scored by the search (on the search mesh).
-    pub chosen: Solution,
+    /// The chosen solution.
+    pub chosen: FrontPoint,
     /// Its index in `front`.
     pub chosen_index: usize,
     /// The pieces, cut from the full mesh.
@@ -104,8 +136,8 @@ pub struct Decomposition {
     pub overhang_mm2: f64,
     /// Whether the pieces cut from the full mesh keep every constraint (size, fit).
     pub feasible: bool,
-    /// The Pareto front found by the search.
-    pub front: Vec<Solution>,
+    /// The Pareto front over (full-mesh overhang, cuts), fewest cuts first.
+    pub front: Vec<FrontPoint>,
     /// Fitness evaluations.
     pub evaluations: u64,
     /// Wall-clock time of the whole job (s).
@@ -175,58 +207,51 @@ fn dims(v: [f64; 3]) -> String {
 }
 
 /// Decomposes a closed, outward mesh (see [`crate::mesh::into_solid`]).
+///
+/// The search runs on the search mesh; every solution of its front is then scored on
+/// the full mesh, the choice is made on those figures, and the chosen solution is
+/// polished on the full mesh (or a mid-resolution copy of a very large one).
 pub fn decompose(
     model: &Mesh,
     config: &DecomposeConfig,
     progress: &mut dyn FnMut(Progress),
 ) -> Result<Decomposition, DecomposeError> {
     let start = Instant::now();
-    let (objective, source) = prepare(model, config)?;
+    let prepared = prepare(model, config)?;
     let Outcome {
-        mut front,
-        evaluations,
-    } = search(&objective, &config.search, progress);
-    if front.is_empty() {
+        front,
+        mut evaluations,
+    } = search(&prepared.search, &config.search, progress);
+    let mut points: Vec<FrontPoint> = front
+        .par_iter()
+        .map(|s| FrontPoint {
+            genome: s.genome.clone(),
+            fitness: prepared.full.evaluate(&s.genome),
+            search_fitness: s.fitness,
+        })
+        .collect();
+    if points.is_empty() {
         // The uncut model is always a candidate, so the front always has a solution.
-        front.push(Solution {
-            genome: Vec::new(),
-            fitness: objective.evaluate(&[]),
-        });
+        points.push(prepared.point(Vec::new()));
     }
-    let tolerance = config.overhang_tolerance * source.overhang_best_pose_mm2;
-    let chosen_index = choose(&front, tolerance)
-        .and_then(|c| front.iter().position(|s| s == c))
-        .unwrap_or(0);
-    let mut picked = (
-        chosen_index,
-        realise(model, &front[chosen_index].genome, config, source)?,
-    );
-    if !picked.1.feasible {
-        // Cut from the full mesh the choice breaks a constraint the search mesh kept
-        // (a piece a hair too big): take the least overhang that holds on the full mesh.
-        let mut others: Vec<usize> = (0..front.len()).filter(|&i| i != chosen_index).collect();
-        others.sort_by(|&a, &b| {
-            front[a]
-                .fitness
-                .overhang_mm2
-                .total_cmp(&front[b].fitness.overhang_mm2)
-        });
-        for index in others {
-            let alt = realise(model, &front[index].genome, config, source)?;
-            if alt.feasible {
-                picked = (index, alt);
-                break;
-            }
-        }
+    evaluations += points.len() as u64;
+    let tolerance = config.overhang_tolerance * prepared.source.overhang_best_pose_mm2;
+    let (mut front, mut chosen_index) = choose_on_full(points, tolerance);
+    let (polished, spent) = prepared.polish(&front[chosen_index], config.search.seed);
+    evaluations += spent;
+    if let Some(better) = polished {
+        front.push(better);
+        (front, chosen_index) = choose_on_full(front, tolerance);
     }
-    let (chosen_index, mut cut) = picked;
+    let chosen = front[chosen_index].clone();
+    let mut cut = realise(model, &chosen.genome, config, prepared.source)?;
     if config.label_pieces {
         number_pieces(&mut cut.pieces, config);
     }
     Ok(Decomposition {
-        source,
+        source: prepared.source,
         cuts: cut.cuts,
-        chosen: front[chosen_index].clone(),
+        chosen,
         chosen_index,
         overhang_mm2: cut.pieces.iter().map(|p| p.overhang_mm2).sum(),
         pieces: cut.pieces,
@@ -244,17 +269,14 @@ pub fn apply_genome(
     config: &DecomposeConfig,
 ) -> Result<Decomposition, DecomposeError> {
     let start = Instant::now();
-    let (objective, source) = prepare(model, config)?;
-    let chosen = Solution {
-        genome: genome.clone(),
-        fitness: objective.evaluate(genome),
-    };
-    let mut cut = realise(model, genome, config, source)?;
+    let prepared = prepare(model, config)?;
+    let chosen = prepared.point(genome.clone());
+    let mut cut = realise(model, genome, config, prepared.source)?;
     if config.label_pieces {
         number_pieces(&mut cut.pieces, config);
     }
     Ok(Decomposition {
-        source,
+        source: prepared.source,
         cuts: cut.cuts,
         front: vec![chosen.clone()],
         chosen,
@@ -262,9 +284,32 @@ pub fn apply_genome(
         overhang_mm2: cut.pieces.iter().map(|p| p.overhang_mm2).sum(),
         pieces: cut.pieces,
         feasible: cut.feasible,
-        evaluations: 1,
+        evaluations: 2,
         wall_s: start.elapsed().as_secs_f64(),
     })
+}
+
+/// The Pareto front of `points` on their full-mesh figures (fewest cuts first; the
+/// least infeasible alone when none is feasible) and the index of the one a user gets.
+fn choose_on_full(points: Vec<FrontPoint>, tolerance_mm2: f64) -> (Vec<FrontPoint>, usize) {
+    let mut archive = Archive::default();
+    for p in &points {
+        archive.offer(&p.genome, p.fitness);
+    }
+    let kept = archive.front();
+    let chosen = choose(&kept, tolerance_mm2)
+        .and_then(|c| kept.iter().position(|s| s == c))
+        .unwrap_or(0);
+    let front = kept
+        .iter()
+        .filter_map(|s| {
+            points
+                .iter()
+                .find(|p| p.genome == s.genome && p.fitness == s.fitness)
+                .cloned()
+        })
+        .collect();
+    (front, chosen)
 }
 
 impl Decomposition {
@@ -317,24 +362,77 @@ impl Decomposition {
     }
 }
 
-/// The search's objective and the facts about the model.
-fn prepare(
-    model: &Mesh,
-    config: &DecomposeConfig,
-) -> Result<(Objective, SourceFacts), DecomposeError> {
+/// What a decomposition works with: the objectives on the search, polish and full
+/// meshes, and the facts about the model.
+struct Prepared {
+    search: Objective,
+    /// On the polish mesh, when it is not the full mesh.
+    polish: Option<Objective>,
+    full: Objective,
+    source: SourceFacts,
+}
+
+impl Prepared {
+    /// `genome` scored on the full and on the search mesh.
+    fn point(&self, genome: CutGenome) -> FrontPoint {
+        FrontPoint {
+            fitness: self.full.evaluate(&genome),
+            search_fitness: self.search.evaluate(&genome),
+            genome,
+        }
+    }
+
+    /// A short local search around `start` on the polish mesh: the best it found with
+    /// no more cuts, scored on the full mesh, if that beats `start` there; and the
+    /// evaluations spent.
+    fn polish(&self, start: &FrontPoint, seed: u64) -> (Option<FrontPoint>, u64) {
+        let f = start.fitness;
+        if start.genome.is_empty() || !f.is_feasible() || f.overhang_mm2 <= 0.0 {
+            return (None, 0);
+        }
+        let objective = self.polish.as_ref().unwrap_or(&self.full);
+        let mut archive = Archive::default();
+        let seed = rng::sub_seed(seed, tag::CHOSEN_POLISH);
+        let mut spent = polish(objective, &start.genome, seed, &CHOSEN_POLISH, &mut archive);
+        let best = archive
+            .front()
+            .into_iter()
+            .filter(|s| s.fitness.is_feasible() && s.fitness.cuts <= f.cuts)
+            .min_by(|a, b| a.fitness.overhang_mm2.total_cmp(&b.fitness.overhang_mm2));
+        let Some(best) = best else {
+            return (None, spent);
+        };
+        let point = if self.polish.is_some() {
+            spent += 2;
+            self.point(best.genome)
+        } else {
+            spent += 1;
+            FrontPoint {
+                search_fitness: self.search.evaluate(&best.genome),
+                genome: best.genome,
+                fitness: best.fitness,
+            }
+        };
+        let better = point.fitness.is_feasible()
+            && point.fitness.cuts <= f.cuts
+            && point.fitness.overhang_mm2 < f.overhang_mm2;
+        (better.then_some(point), spent)
+    }
+}
+
+/// The objectives of the search, the polish and the full mesh, and the facts about
+/// the model.
+fn prepare(model: &Mesh, config: &DecomposeConfig) -> Result<Prepared, DecomposeError> {
     let frame = frame_of(model);
     let volume = model.signed_volume();
-    let search_mesh = if config.simplify < 1.0 {
-        let s = simplify(model, config.simplify);
-        (s.mesh, s.closed)
-    } else {
-        (model.clone(), true)
-    };
+    let fraction = config.fidelity.vertex_fraction(model);
+    let searched = fidelity::resample(model, fraction);
     let pose = best_pose(model, &config.objective.pose)?;
     let source = SourceFacts {
         triangles: model.face_count(),
-        search_triangles: search_mesh.0.face_count(),
-        simplified_closed: search_mesh.1,
+        search_triangles: searched.mesh.face_count(),
+        search_fraction: fraction.min(1.0),
+        simplified_closed: searched.closed,
         volume_mm3: volume,
         overhang_as_given_mm2: crate::printability::overhang_area(
             model,
@@ -343,139 +441,30 @@ fn prepare(
         ),
         overhang_best_pose_mm2: pose.overhang_mm2,
     };
-    // The simplified mesh is a little smaller than the original here and there, so a
+    // A simplified mesh is a little smaller than the original here and there, so a
     // piece that just fits in the search may not fit when cut from the full mesh:
     // the search plans with a slightly smaller printer.
-    let mut search_objective = config.objective;
-    if config.simplify < 1.0 {
-        search_objective.pose.build_volume = config
-            .objective
-            .pose
-            .build_volume
-            .map(|b| b * (1.0 - SIMPLIFIED_FIT_MARGIN));
-    }
-    Ok((
-        Objective::new(search_mesh.0, frame, volume, search_objective),
-        source,
-    ))
-}
-
-/// A genome applied to the full mesh: its effective cuts and its pieces, posed and
-/// placed.
-struct Cut {
-    cuts: Vec<Plane>,
-    pieces: Vec<Piece>,
-    feasible: bool,
-}
-
-/// Cuts the full mesh by `genome` and poses and places every piece.
-fn realise(
-    model: &Mesh,
-    genome: &CutGenome,
-    config: &DecomposeConfig,
-    source: SourceFacts,
-) -> Result<Cut, DecomposeError> {
-    let frame = frame_of(model);
-    let objective = &config.objective;
-    let full = Objective::new(model.clone(), frame, source.volume_mm3, *objective);
-    let scored = full.score(genome)?;
-    // Cap ids are genome positions; number the effective cuts 0, 1, … for people.
-    let mut cut_number = vec![usize::MAX; genome.len()];
-    let mut cuts = Vec::new();
-    for (i, (gene, &effective)) in genome.iter().zip(&scored.effective).enumerate() {
-        if effective {
-            cut_number[i] = cuts.len();
-            cuts.push(cut_plane(gene, &frame));
+    let shrunk = |simplified: bool| {
+        let mut objective = config.objective;
+        if simplified {
+            objective.pose.build_volume = objective
+                .pose
+                .build_volume
+                .map(|b| b * (1.0 - SIMPLIFIED_FIT_MARGIN));
         }
-    }
-    let mates = mates(
-        &scored.pieces.iter().map(|p| &p.mesh).collect::<Vec<_>>(),
-        &cut_number,
-    );
-    let mut pieces = Vec::with_capacity(scored.pieces.len());
-    for (i, mut p) in scored.pieces.into_iter().enumerate() {
-        // From here on a cap's id is its cut's index in `cuts`.
-        p.mesh.map_origins(|o| match o {
-            FaceOrigin::Cap(g) => {
-                FaceOrigin::Cap(cut_number.get(g as usize).map_or(u32::MAX, |&c| c as u32))
-            }
-            surface => surface,
-        });
-        let pose: Pose = match p.pose {
-            Some(pose) => pose,
-            None => best_pose(&p.mesh, &objective.pose)
-                .map_err(|source| DecomposeError::PiecePose { piece: i, source })?,
-        };
-        let (rotation, translation) = place_on_bed(&p.mesh, &pose);
-        let mut placed = p.mesh;
-        placed.transform(rotation, translation);
-        pieces.push(Piece {
-            rests_on: resting_cut(&placed, objective.pose.overhang.bed_tolerance_mm),
-            placed,
-            to_model: inverse_rigid(rotation, translation),
-            volume_mm3: p.volume_mm3,
-            overhang_mm2: pose.overhang_mm2,
-            up: pose.up,
-            mates: mates[i].clone(),
-            label: None,
-            label_note: None,
-        });
-    }
-    Ok(Cut {
-        cuts,
-        pieces,
-        feasible: scored.fitness.is_feasible(),
-    })
-}
-
-/// The cut whose face carries most of a placed piece's bed contact, if a cut face does.
-fn resting_cut(placed: &Mesh, bed_tolerance_mm: f64) -> Option<usize> {
-    let low = placed.aabb()?.min.z;
-    let mut area: Vec<(FaceOrigin, f64)> = Vec::new();
-    for f in 0..placed.face_count() {
-        let c = placed.face_cross(f);
-        let flat_down = c.z < 0.0 && c.z * c.z >= 0.999 * c.length_squared();
-        if flat_down
-            && placed
-                .triangle(f)
-                .iter()
-                .all(|p| p.z - low <= bed_tolerance_mm)
-        {
-            let origin = placed.origins()[f];
-            match area.iter_mut().find(|(o, _)| *o == origin) {
-                Some(entry) => entry.1 += c.length(),
-                None => area.push((origin, c.length())),
-            }
-        }
-    }
-    let (origin, _) = area.into_iter().max_by(|a, b| a.1.total_cmp(&b.1))?;
-    match origin {
-        FaceOrigin::Cap(c) => Some(c as usize),
-        FaceOrigin::Surface => None,
-    }
-}
-
-/// Engraves every piece's number into one of its cut faces and recounts what the
-/// recesses change: volume, and overhang (a recess roof or a bridged bed recess).
-fn number_pieces(pieces: &mut [Piece], config: &DecomposeConfig) {
-    use rayon::prelude::*;
-    let overhang = config.objective.pose.overhang;
-    pieces.par_iter_mut().enumerate().for_each(|(i, piece)| {
-        match engrave_label(
-            &piece.placed,
-            &(i + 1).to_string(),
-            overhang.bed_tolerance_mm,
-            &config.label,
-        ) {
-            Ok((mesh, label)) => {
-                piece.volume_mm3 = mesh.signed_volume();
-                piece.overhang_mm2 = crate::printability::overhang_area(&mesh, DVec3::Z, &overhang);
-                piece.placed = mesh;
-                piece.label = Some(label);
-            }
-            Err(why) => piece.label_note = Some(why.to_string()),
-        }
+        objective
+    };
+    let polish_fraction = fidelity::polish_fraction(model, searched.mesh.face_count());
+    let polish = (polish_fraction < 1.0).then(|| {
+        let mid = fidelity::resample(model, polish_fraction);
+        Objective::new(mid.mesh, frame, volume, shrunk(mid.simplified))
     });
+    Ok(Prepared {
+        search: Objective::new(searched.mesh, frame, volume, shrunk(searched.simplified)),
+        polish,
+        full: Objective::new(model.clone(), frame, volume, config.objective),
+        source,
+    })
 }
 
 /// The box genes are decoded in: the full model's (a point at the origin for an empty
@@ -487,53 +476,3 @@ fn frame_of(model: &Mesh) -> crate::mesh::Aabb {
     })
 }
 
-/// `p ↦ Rᵀ (p − t)`, the inverse of `p ↦ R p + t`, as a 4×4 matrix.
-fn inverse_rigid(rotation: DMat3, translation: DVec3) -> DMat4 {
-    let rt = rotation.transpose();
-    DMat4::from_cols(
-        rt.x_axis.extend(0.0),
-        rt.y_axis.extend(0.0),
-        rt.z_axis.extend(0.0),
-        (-(rt * translation)).extend(1.0),
-    )
-}
-
-/// For each piece, the pieces it shares a cut face with and the cut's number.
-///
-/// Both sides of a cut get the same section vertices, bit for bit, so two pieces mate
-/// across cut `c` when their `Cap(c)` faces share a vertex position.
-fn mates(pieces: &[&Mesh], cut_number: &[usize]) -> Vec<Vec<(usize, usize)>> {
-    use std::collections::HashMap;
-    let mut owners: HashMap<(u32, [u64; 3]), Vec<usize>> = HashMap::new();
-    for (i, m) in pieces.iter().enumerate() {
-        for (f, origin) in m.faces().iter().zip(m.origins()) {
-            let FaceOrigin::Cap(c) = *origin else {
-                continue;
-            };
-            for &v in f {
-                let p = m.vertices()[v as usize].to_array().map(f64::to_bits);
-                let list = owners.entry((c, p)).or_default();
-                if list.last() != Some(&i) {
-                    list.push(i);
-                }
-            }
-        }
-    }
-    let mut out: Vec<Vec<(usize, usize)>> = vec![Vec::new(); pieces.len()];
-    for ((c, _), list) in owners {
-        let Some(&cut) = cut_number.get(c as usize) else {
-            continue;
-        };
-        for &a in &list {
-            for &b in &list {
-                if a != b && !out[a].contains(&(b, cut)) {
-                    out[a].push((b, cut));
-                }
-            }
-        }
-    }
-    for m in &mut out {
-        m.sort_unstable();
-    }
-    out
-}

@@ -1,0 +1,65 @@
+//! A short local CMA-ES around one solution: settles cuts exactly onto the planes that
+//! remove the last overhang, which global search rarely hits.
+
+use super::cmaes::{CmaConfig, CmaEs};
+use super::front::Archive;
+use super::genome::{CutGenome, genome_from_genes};
+use super::objective::{Objective, evaluate_all};
+
+/// How far and how long a polish searches.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PolishConfig {
+    /// Generations at most.
+    pub iterations: usize,
+    /// Initial step size, in gene units (genes are in [0, 1]).
+    pub sigma: f64,
+    /// A generation whose values span less than this (mm²) has converged.
+    pub tol_fun_mm2: f64,
+}
+
+impl Default for PolishConfig {
+    fn default() -> Self {
+        PolishConfig {
+            iterations: 15,
+            sigma: 0.02,
+            tol_fun_mm2: 1e-2,
+        }
+    }
+}
+
+/// Polishes `start` on `objective`, offering every evaluation to `archive`; returns the
+/// evaluations spent. An empty genome has nothing to polish.
+pub fn polish(
+    objective: &Objective,
+    start: &CutGenome,
+    seed: u64,
+    config: &PolishConfig,
+    archive: &mut Archive,
+) -> u64 {
+    if start.is_empty() {
+        return 0;
+    }
+    let mut es = CmaEs::new(
+        start.concat(),
+        config.sigma,
+        CmaConfig {
+            max_iterations: config.iterations,
+            tol_fun: config.tol_fun_mm2,
+            ..CmaConfig::default()
+        },
+    );
+    let mut spent = 0;
+    loop {
+        let candidates = es.ask(seed);
+        let genomes: Vec<CutGenome> = candidates.iter().map(|x| genome_from_genes(x)).collect();
+        let scores = evaluate_all(objective, &genomes);
+        spent += scores.len() as u64;
+        for (g, f) in genomes.iter().zip(&scores) {
+            archive.offer(g, *f);
+        }
+        let values: Vec<f64> = scores.iter().map(|f| f.penalised()).collect();
+        if es.tell(&candidates, &values).is_some() {
+            return spent;
+        }
+    }
+}
