@@ -8,7 +8,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::Context;
 use clap::Args;
-use cleave::decompose::{DecomposeConfig, Fidelity, apply_genome};
+use cleave::decompose::{DecomposeConfig, Fidelity, apply_genome, decompose};
 use cleave::mesh::{Mesh, Plane, Split, snap_tolerance, split, split_pieces};
 use cleave::printability::{OverhangEvaluator, PoseOptions, best_pose};
 use cleave::report::{PICTURE_SIZE, PictureOptions, render_pictures};
@@ -143,6 +143,10 @@ pub(crate) fn run(args: BenchArgs) -> anyhow::Result<()> {
             let _ = std::hint::black_box(render_pictures(&d, &picture_options));
         });
 
+        // The whole default job, as `cleave decompose MODEL` runs it (no files).
+        let job = DecomposeConfig::default();
+        let decomposed = decompose(mesh, &job, &mut |_| {})?;
+
         rows.push(json!({
             "model": path.display().to_string(),
             "triangles": mesh.face_count(),
@@ -161,6 +165,11 @@ pub(crate) fn run(args: BenchArgs) -> anyhow::Result<()> {
             "evaluations_per_s_parallel": round(50.0 / generation_s, 1),
             "pictures": d.pieces.len() + 2,
             "pictures_ms": round(pictures_s * 1e3, 2),
+            "decompose_default_s": round(decomposed.wall_s, 3),
+            "decompose_default_evaluations": decomposed.evaluations,
+            "decompose_default_evaluations_per_s": round(decomposed.evaluations as f64 / decomposed.wall_s, 1),
+            "decompose_default_overhang_mm2": round(decomposed.overhang_mm2, 2),
+            "decompose_default_cuts": decomposed.cuts.len(),
         }));
     }
     if args.json {
@@ -204,6 +213,14 @@ pub(crate) fn run(args: BenchArgs) -> anyhow::Result<()> {
             "  assembly pictures ({} at {PICTURE_SIZE} px)  {:>10.1} ms (all cores)",
             r["pictures"],
             r["pictures_ms"].as_f64().unwrap_or_default()
+        );
+        println!(
+            "  default decompose ({} cut(s), {:.1} mm²) {:>8.2} s   {} evaluations, {:.0} /s",
+            r["decompose_default_cuts"],
+            r["decompose_default_overhang_mm2"].as_f64().unwrap_or_default(),
+            r["decompose_default_s"].as_f64().unwrap_or_default(),
+            r["decompose_default_evaluations"],
+            r["decompose_default_evaluations_per_s"].as_f64().unwrap_or_default()
         );
     }
     Ok(())

@@ -17,6 +17,7 @@ pub(crate) fn run(args: CheckConfigArgs) -> anyhow::Result<()> {
     // The error already names the file, line and key: no context to add.
     let config = Config::load(&args.file)?;
     let method = match config.search.method {
+        Method::Hybrid => "hybrid",
         Method::Moga => "moga",
         Method::Cmaes => "cmaes",
     };

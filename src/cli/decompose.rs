@@ -151,13 +151,19 @@ pub(crate) struct DecomposeArgs {
 
 #[derive(Clone, Copy, clap::ValueEnum)]
 enum MethodArg {
+    /// Scouts, then CMA-ES per number of cuts with a budget that follows progress (the
+    /// best result for the time).
+    Hybrid,
+    /// NSGA-II, the paper's MOGA: the whole front in one run of fixed length.
     Moga,
+    /// CMA-ES with fixed budgets per number of cuts (the paper's with --cmaes-paper).
     Cmaes,
 }
 
 impl From<Method> for MethodArg {
     fn from(method: Method) -> Self {
         match method {
+            Method::Hybrid => MethodArg::Hybrid,
             Method::Moga => MethodArg::Moga,
             Method::Cmaes => MethodArg::Cmaes,
         }
@@ -167,6 +173,7 @@ impl From<Method> for MethodArg {
 impl From<MethodArg> for Method {
     fn from(method: MethodArg) -> Self {
         match method {
+            MethodArg::Hybrid => Method::Hybrid,
             MethodArg::Moga => Method::Moga,
             MethodArg::Cmaes => Method::Cmaes,
         }
@@ -217,6 +224,7 @@ pub(crate) fn load(model: Option<&Path>) -> anyhow::Result<(Mesh, PathBuf)> {
 /// Runs `cleave decompose`: one model (or the sample) as before, or a batch when given
 /// several models or a folder.
 pub(crate) fn run_decompose(args: DecomposeArgs) -> anyhow::Result<ExitCode> {
+    super::trace_if_asked();
     let config = search_config(&args)?;
     match args.models.as_slice() {
         [] => run_single(&args, config, None).map(|()| ExitCode::SUCCESS),

@@ -206,3 +206,14 @@ pub(crate) fn round(x: f64, digits: i32) -> f64 {
     let k = 10f64.powi(digits);
     (x * k).round() / k
 }
+
+/// With `CLEAVE_LOG` set (a tracing filter such as `cleave=debug`), a command that is
+/// not the daemon writes the library's log to stderr: how the search spent its budget.
+pub(crate) fn trace_if_asked() {
+    if let Ok(filter) = tracing_subscriber::EnvFilter::try_from_env("CLEAVE_LOG") {
+        let _ = tracing_subscriber::fmt()
+            .with_env_filter(filter)
+            .with_writer(std::io::stderr)
+            .try_init();
+    }
+}

@@ -1,4 +1,6 @@
-//! The CMA-ES search: one fixed-length run per number of cuts, k = 1, 2, …
+//! The CMA-ES searches: one fixed-length run per number of cuts, k = 1, 2, …, as the
+//! paper has it, with fixed budgets (`--method cmaes`), or with budgets that follow
+//! the search's progress (`--method hybrid`, the default).
 
 use super::cmaes::{CmaConfig, CmaEs};
 use super::config::SearchConfig;
@@ -28,6 +30,31 @@ const BUDGET_ONE_CUT: u64 = 4000;
 const SCOUTS_PER_LAMBDA: usize = 3;
 /// For one cut the landscape is 5-dimensional and many-basined: scout it wider.
 const SCOUTS_PER_LAMBDA_ONE_CUT: usize = 20;
+/// Hybrid: cut counts always tried (unless nothing is left to remove); past them a
+/// cut count that gains nothing ends the search.
+const MIN_CUT_COUNTS: usize = 3;
+/// Hybrid: a gain below this share of the value it improves on is no gain ...
+const GAIN_SHARE: f64 = 0.01;
+/// ... nor one below this (mm²).
+const GAIN_MM2: f64 = 0.5;
+
+/// How a CMA-ES search spends its evaluations.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(crate) enum Schedule {
+    /// The paper: each k once from a random start, stopping when k is no better than
+    /// k − 1.
+    Paper,
+    /// Seeded starts and IPOP restarts within a fixed budget per k; every k is tried.
+    Fixed,
+    /// As `Fixed`, but restarts stop once they gain nothing (two in a row for one cut),
+    /// and no k is tried after a k past the third that gained nothing.
+    Adaptive,
+}
+
+/// Whether going from `before` to `after` is worth the evaluations it took.
+fn gains(before: f64, after: f64) -> bool {
+    before - after >= (GAIN_SHARE * before.abs()).max(GAIN_MM2)
+}
 
 /// Runs CMA-ES for k = 1, 2, … cuts up to `max_cuts`.
 ///
@@ -39,10 +66,12 @@ const SCOUTS_PER_LAMBDA_ONE_CUT: usize = 20;
 pub(crate) fn cmaes(
     objective: &Objective,
     config: &SearchConfig,
+    schedule: Schedule,
     progress: &mut dyn FnMut(Progress),
 ) -> Outcome {
     let max_cuts = config.max_cuts.max(1);
-    let improved = config.cmaes_seeded;
+    let improved = schedule != Schedule::Paper;
+    let adaptive = schedule == Schedule::Adaptive;
     let mut archive = Archive::default();
     let uncut = objective.evaluate(&[]);
     archive.offer(&Vec::new(), uncut);
@@ -54,7 +83,9 @@ pub(crate) fn cmaes(
         planned: max_cuts * MAX_ITERATIONS,
     };
     let mut previous: (CutGenome, f64) = (Vec::new(), uncut.penalised());
-    for k in 1..=max_cuts {
+    // Nothing to remove: a cut can only add pieces.
+    let cuts = if adaptive && previous.1 <= 0.0 { 0 } else { max_cuts };
+    for k in 1..=cuts {
         let run_seed = rng::sub_seed(config.seed, tag::CMAES * 1000 + k as u64);
         let mut start_rng = rng::stream(run_seed, u64::MAX, 0);
         let random_genome = |r: &mut rand_chacha::ChaCha8Rng| -> CutGenome {
@@ -64,6 +95,8 @@ pub(crate) fn cmaes(
         };
         let spent_before = state.evaluations;
         let mut best: Option<(CutGenome, f64)> = None;
+        // Hybrid, one cut: the starts of the first restarts, best basin first.
+        let mut basins: Vec<CutGenome> = Vec::new();
         let (mut mean, mut sigma) = (random_genome(&mut start_rng), SIGMA_RANDOM);
         if improved {
             let lambda = CmaEs::new(mean.concat(), sigma, CmaConfig::default()).lambda();
@@ -86,16 +119,28 @@ pub(crate) fn cmaes(
                 planned.insert(0, with_previous(random_genome(&mut start_rng)[0]));
             }
             scouts.splice(0..0, planned);
-            best = state
-                .evaluate_batch(&scouts)
-                .into_iter()
-                .fold(None, keep_best);
+            if adaptive && k == 1 {
+                scouts.extend(grid_cuts().into_iter().map(|c| vec![c]));
+            }
+            let scored = state.evaluate_batch(&scouts);
+            if adaptive && k == 1 {
+                basins = distinct_basins(&scored, ONE_CUT_BASINS);
+            }
+            best = scored.into_iter().fold(None, keep_best);
+            tracing::debug!(
+                k,
+                scouts = scouts.len(),
+                best = best.as_ref().map_or(f64::NAN, |b| b.1),
+                "cma-es scouts"
+            );
             if let Some((g, _)) = &best {
                 mean = g.clone();
                 sigma = SIGMA_SEEDED;
             }
         }
         let mut lambda = None;
+        let mut before_restart = best.as_ref().map_or(f64::INFINITY, |b| b.1);
+        let mut misses = 0;
         for restart in 0u64.. {
             let mut es = CmaEs::new(
                 mean.concat(),
@@ -122,9 +167,36 @@ pub(crate) fn cmaes(
                 }
             }
             let spent = state.evaluations - spent_before;
+            tracing::debug!(
+                k,
+                restart,
+                lambda = es.lambda(),
+                spent,
+                best = best.as_ref().map_or(f64::NAN, |b| b.1),
+                "cma-es restart ended"
+            );
             let budget = if k == 1 { BUDGET_ONE_CUT } else { BUDGET_PER_K };
             if !improved || spent + 2 * es.lambda() as u64 * 10 > budget {
                 break;
+            }
+            // The first run from a seeded start often stalls where it began, and the
+            // wider second one finds the better basin: the first does not count.
+            // After that, a restart that gained nothing means the basin is done; the
+            // one-cut landscape is many-basined, so there it takes two in a row.
+            let now = best.as_ref().map_or(f64::INFINITY, |b| b.1);
+            if restart as usize >= basins.len().max(1) {
+                misses = if gains(before_restart, now) { 0 } else { misses + 1 };
+            }
+            before_restart = now;
+            let patience = if k == 1 { 2 } else { 1 };
+            if adaptive && (misses >= patience || now <= 0.0) {
+                break;
+            }
+            if let Some(next) = basins.get(restart as usize + 1) {
+                // The next basin the scouts found, at the default population.
+                mean = next.clone();
+                sigma = SIGMA_SEEDED;
+                continue;
             }
             // IPOP: restart from the best so far with twice the population; every
             // other restart from its mirror across an angle seam when it lies on one.
@@ -150,10 +222,15 @@ pub(crate) fn cmaes(
         let Some(best) = best else { break };
         // The paper's rule: stop once k cuts are no better than k − 1. Seeded runs go
         // on: one k that found nothing better does not mean k + 1 will not, and the
-        // next start still holds the best cuts found so far.
+        // next start still holds the best cuts found so far; the adaptive schedule
+        // stops at the first k past the third that gains nothing.
+        let gained = gains(previous.1, best.1);
         if best.1 < previous.1 {
             previous = best;
         } else if !improved {
+            break;
+        }
+        if adaptive && k >= MIN_CUT_COUNTS && !gained {
             break;
         }
         // Nothing is left to remove: more cuts cannot do better.
@@ -165,6 +242,63 @@ pub(crate) fn cmaes(
         front: state.archive.front(),
         evaluations: state.evaluations,
     }
+}
+
+/// Hybrid: basins the one-cut search starts in before its IPOP restarts.
+const ONE_CUT_BASINS: usize = 3;
+/// Genes farther apart than this (largest difference) are in different basins.
+const BASIN_SEPARATION: f64 = 0.2;
+
+/// Single cuts on a grid: 48 directions spread over the half sphere, each at 7 offsets
+/// through the box. Random scouts cluster and leave holes; a narrow basin (a cut that
+/// must be level with one feature) is found more often by a grid.
+fn grid_cuts() -> Vec<Cut> {
+    const DIRECTIONS: usize = 48;
+    const OFFSETS: usize = 7;
+    let unit = crate::mesh::Aabb {
+        min: glam::DVec3::ZERO,
+        max: glam::DVec3::ONE,
+    };
+    let golden = std::f64::consts::PI * (3.0 - 5f64.sqrt());
+    let mut cuts = Vec::with_capacity(DIRECTIONS * OFFSETS);
+    for i in 0..DIRECTIONS {
+        let z = 1.0 - (i as f64 + 0.5) / DIRECTIONS as f64;
+        let r = (1.0 - z * z).sqrt();
+        let t = golden * i as f64;
+        let n = glam::DVec3::new(r * t.cos(), r * t.sin(), z);
+        for j in 1..=OFFSETS {
+            // Along the direction through the box's centre, in box fractions.
+            let along = j as f64 / (OFFSETS + 1) as f64 - 0.5;
+            let point = glam::DVec3::splat(0.5) + n * along;
+            cuts.push(super::genome::cut_genes(point, n, &unit));
+        }
+    }
+    cuts
+}
+
+/// Up to `count` of the best scored genomes, no two within [`BASIN_SEPARATION`] of
+/// each other in every gene, best first (feasible ones only).
+fn distinct_basins(scored: &[(CutGenome, f64)], count: usize) -> Vec<CutGenome> {
+    let mut order: Vec<usize> = (0..scored.len()).collect();
+    order.sort_by(|&a, &b| scored[a].1.total_cmp(&scored[b].1));
+    let mut picked: Vec<CutGenome> = Vec::new();
+    for i in order {
+        let (g, v) = &scored[i];
+        if picked.len() == count || *v >= crate::search::fitness::INFEASIBLE_OFFSET {
+            break;
+        }
+        let apart = |p: &CutGenome| {
+            p.len() != g.len()
+                || p.concat()
+                    .iter()
+                    .zip(g.concat())
+                    .any(|(x, y)| (x - y).abs() > BASIN_SEPARATION)
+        };
+        if picked.iter().all(apart) {
+            picked.push(g.clone());
+        }
+    }
+    picked
 }
 
 /// Cuts square to the model's axes at a few heights: models are mostly designed
@@ -222,5 +356,92 @@ fn keep_best(best: Option<(CutGenome, f64)>, next: (CutGenome, f64)) -> Option<(
     match best {
         Some(b) if b.1 <= next.1 => Some(b),
         _ => Some(next),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::search::{Method, ObjectiveConfig, search};
+    use crate::test_meshes::synthetic_solid;
+
+    fn objective(name: &str) -> Option<Objective> {
+        let m = synthetic_solid(name)?;
+        let frame = m.aabb()?;
+        let volume = m.signed_volume();
+        Some(Objective::new(m, frame, volume, ObjectiveConfig::default()))
+    }
+
+    fn run(objective: &Objective, method: Method, max_cuts: usize, threads: usize) -> Outcome {
+        let config = SearchConfig {
+            method,
+            max_cuts,
+            seed: 5,
+            ..SearchConfig::default()
+        };
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .expect("thread pool");
+        pool.install(|| search(objective, &config, &mut |_| {}))
+    }
+
+    #[test]
+    fn a_gain_needs_both_a_share_and_an_amount() {
+        assert!(gains(100.0, 98.0));
+        assert!(!gains(100.0, 99.5), "0.5 % of the value is no gain");
+        assert!(!gains(10.0, 9.7), "0.3 mm² is no gain");
+        assert!(gains(10.0, 9.0));
+        assert!(!gains(5.0, 5.0) && !gains(5.0, 6.0));
+        assert!(gains(f64::INFINITY, 3.0), "a first feasible value is a gain");
+    }
+
+    #[test]
+    fn the_hybrid_leaves_a_model_that_prints_clean_uncut() {
+        let Some(obj) = objective("t_shape") else {
+            return;
+        };
+        let o = run(&obj, Method::Hybrid, 3, 2);
+        assert_eq!(o.evaluations, 1);
+        assert_eq!(o.front.len(), 1);
+        assert_eq!(o.front[0].fitness.cuts, 0);
+    }
+
+    #[test]
+    fn the_hybrid_gives_the_same_front_on_one_and_two_threads() {
+        let Some(obj) = objective("mushroom") else {
+            return;
+        };
+        let one = run(&obj, Method::Hybrid, 3, 1);
+        let two = run(&obj, Method::Hybrid, 3, 2);
+        assert!(one.evaluations > 100, "{}", one.evaluations);
+        assert_eq!(one.front, two.front);
+        assert_eq!(one.evaluations, two.evaluations);
+    }
+
+    #[test]
+    fn the_hybrid_spends_less_than_fixed_budgets_for_the_same_answer() {
+        // The mushroom needs one cut. Once it has reached 0 the hybrid stops, where
+        // the fixed schedule restarts until the one-cut budget is spent.
+        let Some(obj) = objective("mushroom") else {
+            return;
+        };
+        let hybrid = run(&obj, Method::Hybrid, 6, 2);
+        let fixed = run(&obj, Method::Cmaes, 6, 2);
+        let best = |o: &Outcome| {
+            o.front
+                .iter()
+                .filter(|s| s.fitness.cuts <= 1)
+                .map(|s| s.fitness.overhang_mm2)
+                .fold(f64::INFINITY, f64::min)
+        };
+        assert!(best(&hybrid) < 1e-9, "{:?}", hybrid.front);
+        assert!(best(&fixed) < 1e-9, "{:?}", fixed.front);
+        assert!(
+            hybrid.evaluations < fixed.evaluations,
+            "{} ≥ {}",
+            hybrid.evaluations,
+            fixed.evaluations
+        );
     }
 }

@@ -4,10 +4,15 @@
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Method {
-    /// NSGA-II over variable-length genomes: the whole front in one run.
+    /// Random scouts, then CMA-ES from the best basin of each number of cuts, with a
+    /// budget that follows progress: the best result for the time.
     #[default]
+    Hybrid,
+    /// NSGA-II over variable-length genomes (the paper's MOGA): the whole front in one
+    /// run.
     Moga,
-    /// CMA-ES, one fixed-length run per number of cuts.
+    /// CMA-ES, one fixed-length run per number of cuts, with fixed budgets (or the
+    /// paper's schedule).
     Cmaes,
 }
 
@@ -33,7 +38,7 @@ pub struct SearchConfig {
 impl Default for SearchConfig {
     fn default() -> Self {
         SearchConfig {
-            method: Method::Moga,
+            method: Method::Hybrid,
             seed: 1,
             max_cuts: 6,
             population: 50,

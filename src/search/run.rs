@@ -1,6 +1,7 @@
 //! Running a search: the chosen optimiser, and the NSGA-II run (initial population,
 //! generations evaluated in parallel, the Pareto archive, progress reports, polish).
 
+use super::cmaes_run::{Schedule, cmaes};
 use super::config::{Method, SearchConfig};
 use super::front::{Archive, Outcome, Progress};
 use super::genome::CutGenome;
@@ -26,7 +27,15 @@ pub fn search(
     }
     match config.method {
         Method::Moga => moga(objective, config, progress),
-        Method::Cmaes => super::cmaes_run::cmaes(objective, config, progress),
+        Method::Cmaes => {
+            let schedule = if config.cmaes_seeded {
+                Schedule::Fixed
+            } else {
+                Schedule::Paper
+            };
+            cmaes(objective, config, schedule, progress)
+        }
+        Method::Hybrid => cmaes(objective, config, Schedule::Adaptive, progress),
     }
 }
 

@@ -9,7 +9,7 @@ use crate::util::sample;
 fn decompose() -> Command {
     let mut c = Command::cargo_bin("cleave").unwrap();
     c.arg("decompose")
-        .args(["--generations", "3", "--population", "8"]);
+        .args(["--method", "moga", "--generations", "3", "--population", "8"]);
     c
 }
 

@@ -259,7 +259,7 @@ fn a_result_whose_pieces_do_not_fit_fails_with_the_attempt_kept_beside_it() {
             "--population",
             "12",
         ])
-        .args(["--generations", "6", "--simplify", "0.2", "--out"])
+        .args(["--method", "moga", "--generations", "6", "--simplify", "0.2", "--out"])
         .arg(root.path().join("cli"))
         .arg(shared.join("decimated/dolphin_10pct.stl"))
         .output()
@@ -327,6 +327,8 @@ fn os_errors_are_said_once() {
             "decompose",
             "--population",
             "8",
+            "--method",
+            "moga",
             "--generations",
             "2",
             "--out",

@@ -96,6 +96,8 @@ fn pieces_reassemble_into_the_model_by_their_transforms() {
     let out = cleave()
         .arg("decompose")
         .args([
+            "--method",
+            "moga",
             "--generations",
             "8",
             "--population",
@@ -166,6 +168,8 @@ fn the_same_seed_gives_the_same_record() {
             .env("RAYON_NUM_THREADS", threads)
             .arg("decompose")
             .args([
+                "--method",
+                "moga",
                 "--generations",
                 "5",
                 "--population",
@@ -223,7 +227,7 @@ fn apply_reproduces_a_stored_solution() {
     let dir = tempfile::tempdir().unwrap();
     cleave()
         .arg("decompose")
-        .args(["--generations", "5", "--population", "12", "--out"])
+        .args(["--method", "moga", "--generations", "5", "--population", "12", "--out"])
         .arg(dir.path().join("a"))
         .assert()
         .success();

@@ -76,6 +76,8 @@ fn decompose(rel: &str, out: &Path) -> Option<PathBuf> {
         mesh.to_str().unwrap(),
         "--out",
         out.to_str().unwrap(),
+        "--method",
+        "moga",
         "--generations",
         "20",
     ]));
@@ -495,6 +497,8 @@ fn verify_finds_the_bundled_sample_that_decompose_cut() {
         "decompose",
         "--out",
         out.to_str().unwrap(),
+        "--method",
+        "moga",
         "--generations",
         "5",
     ]));
