@@ -1,9 +1,10 @@
 #!/usr/bin/env python3
-"""Quality table for issue 3: per model and method, the best overhang with at most
+"""Quality table: per model and method, the best overhang (full mesh) with at most
 1, 2 and 3 cuts (median and range over seeds), the chosen solution, evaluations and
-wall time. Runs the release binary on ../shared/meshes/decimated with --simplify 1.
+wall time. Runs the release binary on ../shared/meshes/decimated (or --meshes DIR
+--suffix "") with the default settings, labels off; --extra adds flags.
 
-    cargo build --release && python3 scripts/quality.py [--seeds 1,2,3] [--methods moga,cmaes]
+    cargo build --release && python3 scripts/quality.py [--seeds 1,2,3] [--methods hybrid,moga,cmaes]
 """
 import argparse, json, os, statistics, subprocess, sys, tempfile
 
@@ -22,7 +23,9 @@ def best_within(front, k):
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--seeds", default="1,2,3")
-    ap.add_argument("--methods", default="moga,cmaes")
+    ap.add_argument("--methods", default="hybrid")
+    ap.add_argument("--meshes", default=MESHES)
+    ap.add_argument("--suffix", default="_10pct")
     ap.add_argument("--models", default=",".join(MODELS))
     ap.add_argument("--extra", default="", help="extra arguments for cleave decompose")
     a = ap.parse_args()
@@ -30,12 +33,12 @@ def main():
     print("| model | method | uncut | ≤1 cut | ≤2 cuts | ≤3 cuts | chosen (cuts, mm²) | evaluations | wall s |")
     print("|---|---|---|---|---|---|---|---|---|")
     for model in a.models.split(","):
-        path = os.path.join(MESHES, f"{model}_10pct.stl")
+        path = os.path.join(a.meshes, f"{model}{a.suffix}.stl")
         for method in a.methods.split(","):
             rows = []
             for seed in seeds:
                 with tempfile.TemporaryDirectory() as out:
-                    cmd = [BIN, "decompose", path, "--simplify", "1", "--method", method,
+                    cmd = [BIN, "decompose", path, "--method", method, "--no-labels",
                            "--seed", str(seed), "--out", out, "--json"] + a.extra.split()
                     r = subprocess.run(cmd, capture_output=True, text=True)
                     if r.returncode != 0:

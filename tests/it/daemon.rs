@@ -16,7 +16,7 @@ settle_seconds = 0.5
 rescan_seconds = 1.0
 [search]
 population = 12
-method = "moga"
+method = \"moga\"
 generations = 6
 simplify = 0.2
 ";

@@ -246,3 +246,53 @@ fn apply_reproduces_a_stored_solution() {
     assert_eq!(o["cuts"], v["pareto"][last]["cuts"]);
     assert!(o["feasible"].as_bool().unwrap());
 }
+
+/// `cleave decompose` of the bundled sample with `args`, labels off: its record.
+fn sample_record(args: &[&str]) -> Value {
+    let dir = tempfile::tempdir().unwrap();
+    let out = cleave()
+        .arg("decompose")
+        .args(["--method", "moga", "--generations", "5", "--population", "12"])
+        .args(args)
+        .args(["--no-labels", "--json", "--out"])
+        .arg(dir.path())
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
+#[test]
+fn the_front_is_scored_on_the_full_mesh_and_the_chosen_point_is_the_summary() {
+    // Searched on a coarse copy, so the two figures differ.
+    let v = sample_record(&["--simplify", "0.05"]);
+    let source = &v["source"];
+    assert!(source["search_triangles"].as_u64() < source["triangles"].as_u64());
+    let front = v["pareto"].as_array().unwrap();
+    let chosen: Vec<&Value> = front.iter().filter(|p| p["chosen"] == true).collect();
+    assert_eq!(chosen.len(), 1);
+    let summary = v["overhang_mm2"].as_f64().unwrap();
+    let point = chosen[0]["overhang_mm2"].as_f64().unwrap();
+    assert!((point - summary).abs() < 1e-3, "front {point} vs summary {summary}");
+    assert_eq!(chosen[0]["cuts"].as_u64(), Some(v["cuts"].as_array().unwrap().len() as u64));
+    let differs = front.iter().any(|p| {
+        let (full, search) = (p["overhang_mm2"].as_f64(), p["search_overhang_mm2"].as_f64());
+        full.zip(search).is_some_and(|(f, s)| (f - s).abs() > 0.01)
+    });
+    assert!(differs, "{front:?}");
+    // The front is a front on the full mesh's figures: more cuts, less overhang.
+    for w in front.windows(2) {
+        assert!(w[0]["cuts"].as_u64() < w[1]["cuts"].as_u64());
+        assert!(w[0]["overhang_mm2"].as_f64() > w[1]["overhang_mm2"].as_f64());
+    }
+}
+
+#[test]
+fn a_model_smaller_than_the_search_size_is_searched_as_given() {
+    let v = sample_record(&[]);
+    assert_eq!(v["source"]["search_triangles"], v["source"]["triangles"]);
+    assert_eq!(v["settings"]["search_triangles"], 8000);
+    let v = sample_record(&["--search-triangles", "2000"]);
+    let n = v["source"]["search_triangles"].as_f64().unwrap();
+    assert!((1600.0..=2400.0).contains(&n), "{n}");
+}
