@@ -17,6 +17,7 @@ use glam::{DVec2, DVec3};
 use parry3d_f64::transformation::{ConvexHullError, try_convex_hull};
 
 use super::error::PoseError;
+use super::quickhull::convex_hull;
 
 /// How far (relative to the bounding-box diagonal) a hull vertex may lie from a facet's
 /// plane and still belong to it.
@@ -269,8 +270,9 @@ pub(crate) fn hull_facets(points: &[DVec3]) -> Result<HullFacets, PoseError> {
     })
 }
 
-/// parry's quickhull, run on the points each moved by a tiny pseudo-random offset and
-/// answered with the original points (see [`JOGGLE_REL`]).
+/// The convex hull of the points each moved by a tiny pseudo-random offset, answered
+/// with the original points (see [`JOGGLE_REL`]): our quickhull (see `quickhull.rs`),
+/// or parry's where ours refuses the input (flat, or too close to degenerate).
 fn joggled_hull(points: &[DVec3]) -> Result<(Vec<DVec3>, Vec<[u32; 3]>), PoseError> {
     let (lo, hi) = points
         .iter()
@@ -278,12 +280,39 @@ fn joggled_hull(points: &[DVec3]) -> Result<(Vec<DVec3>, Vec<[u32; 3]>), PoseErr
             (lo.min(*v), hi.max(*v))
         });
     let step = JOGGLE_REL * (hi - lo).length();
+    // Centred, so distances to hull planes round relative to the size, not the position.
+    let centre = (lo + hi) * 0.5;
     let moved: Vec<DVec3> = points
         .iter()
         .enumerate()
-        .map(|(i, &p)| p + step * jitter(i as u64))
+        .map(|(i, &p)| (p - centre) + step * jitter(i as u64))
         .collect();
-    let (hull, tris) = try_convex_hull(&moved)?;
+    let mut tris = Vec::new();
+    if convex_hull(&moved, &mut tris) {
+        // Hull vertices in order of first use, renumbered.
+        let mut local = vec![NONE; points.len()];
+        let mut vertices = Vec::new();
+        for t in &mut tris {
+            for i in t.iter_mut() {
+                let slot = &mut local[*i as usize];
+                if *slot == NONE {
+                    *slot = vertices.len() as u32;
+                    vertices.push(points[*i as usize]);
+                }
+                *i = *slot;
+            }
+        }
+        return Ok((vertices, tris));
+    }
+    parry_hull(points, &moved)
+}
+
+/// parry's hull of the `moved` points, answered with the original `points`.
+fn parry_hull(
+    points: &[DVec3],
+    moved: &[DVec3],
+) -> Result<(Vec<DVec3>, Vec<[u32; 3]>), PoseError> {
+    let (hull, tris) = try_convex_hull(moved)?;
     // parry returns copies of the points it used, reordered: find each one's original
     // through a hash table of the moved points (open addressing, linear probing).
     let same =

@@ -8,6 +8,7 @@ mod fit;
 mod hull;
 mod overhang;
 mod pose;
+mod quickhull;
 
 pub use error::PoseError;
 pub use overhang::{

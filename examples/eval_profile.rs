@@ -1,0 +1,67 @@
+//! Profiling and regression aid for the fitness evaluation (issue 13).
+//!
+//! `eval_profile loop MODEL N`: scores the first N of the bench's random genomes once
+//! each (the loop to run under callgrind).
+//! `eval_profile poses MODEL N`: prints, for every piece of the first N genomes and for
+//! the model itself, the best stable pose (up vector and overhang, full precision), so
+//! two builds can be compared line by line.
+use cleave::mesh::read_stl;
+use cleave::printability::{PoseOptions, best_pose};
+use cleave::search::nsga2::random_genome;
+use cleave::search::{Objective, ObjectiveConfig, rng};
+
+fn main() {
+    let mut args = std::env::args().skip(1);
+    let mode = args.next().expect("mode: loop | poses");
+    let path = args.next().expect("model");
+    let n: u64 = args.next().map_or(200, |s| s.parse().expect("count"));
+    let mesh = read_stl(std::path::Path::new(&path)).expect("read").mesh;
+    let mesh = cleave::mesh::into_solid(mesh).expect("solid");
+    let frame = mesh.aabb().expect("empty");
+    let obj = Objective::new(
+        mesh.clone(),
+        frame,
+        mesh.signed_volume(),
+        ObjectiveConfig::default(),
+    );
+    let genomes: Vec<_> = (0..n)
+        .map(|i| random_genome(&mut rng::stream(7, 0, i), 6))
+        .collect();
+    match mode.as_str() {
+        "loop" => {
+            let mut sum = 0.0;
+            for g in &genomes {
+                sum += obj.evaluate(g).overhang_mm2;
+            }
+            println!("{sum}");
+        }
+        "poses" => {
+            let opts = PoseOptions::default();
+            let show = |tag: String, m: &cleave::mesh::Mesh| match best_pose(m, &opts) {
+                Ok(p) => println!(
+                    "{tag} {} {:e} {:e} {:e} {:e} {:e} {}",
+                    m.face_count(),
+                    p.overhang_mm2,
+                    p.contact_area_mm2,
+                    p.up.x,
+                    p.up.y,
+                    p.up.z,
+                    p.stable
+                ),
+                Err(e) => println!("{tag} {} error {e}", m.face_count()),
+            };
+            show("model".into(), &mesh);
+            for (i, g) in genomes.iter().enumerate() {
+                match obj.score(g) {
+                    Ok(s) => {
+                        for (k, p) in s.pieces.iter().enumerate() {
+                            show(format!("{i}.{k}"), &p.mesh);
+                        }
+                    }
+                    Err(e) => println!("{i} broken {e}"),
+                }
+            }
+        }
+        _ => panic!("unknown mode {mode}"),
+    }
+}
