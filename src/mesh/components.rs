@@ -47,8 +47,11 @@ fn component_labels(mesh: &Mesh) -> Option<(Vec<u32>, u32)> {
     let nv = mesh.vertices().len();
     let mut parent: Vec<u32> = (0..nv as u32).collect();
     for f in mesh.faces() {
-        union(&mut parent, f[0], f[1]);
-        union(&mut parent, f[0], f[2]);
+        // Three finds per face rather than four: the root of the first union is known.
+        let (r0, r1) = (find(&mut parent, f[0]), find(&mut parent, f[1]));
+        let r = link(&mut parent, r0, r1);
+        let r2 = find(&mut parent, f[2]);
+        link(&mut parent, r, r2);
     }
     // Number the components by first appearance.
     let mut label = vec![u32::MAX; nv];
@@ -98,13 +101,12 @@ fn find(parent: &mut [u32], mut x: u32) -> u32 {
     x
 }
 
-fn union(parent: &mut [u32], a: u32, b: u32) {
-    let (ra, rb) = (find(parent, a), find(parent, b));
-    if ra != rb {
-        // Smaller root wins so labels do not depend on visiting order.
-        let (lo, hi) = (ra.min(rb), ra.max(rb));
-        parent[hi as usize] = lo;
-    }
+/// Joins the trees of roots `ra` and `rb`; returns the root of the union.
+fn link(parent: &mut [u32], ra: u32, rb: u32) -> u32 {
+    // Smaller root wins so labels do not depend on visiting order.
+    let (lo, hi) = (ra.min(rb), ra.max(rb));
+    parent[hi as usize] = lo;
+    lo
 }
 
 #[cfg(test)]

@@ -120,7 +120,7 @@ pub(crate) fn hull_facets(points: &[DVec3]) -> Result<HullFacets, PoseError> {
             points: points.len(),
         });
     }
-    let (vertices, tris) = joggled_hull(points)?;
+    let (vertices, tris, adj) = joggled_hull(points)?;
     let (lo, hi) = vertices
         .iter()
         .fold((DVec3::INFINITY, DVec3::NEG_INFINITY), |(lo, hi), v| {
@@ -152,7 +152,6 @@ pub(crate) fn hull_facets(points: &[DVec3]) -> Result<HullFacets, PoseError> {
             (b - a).cross(c - a)
         })
         .collect();
-    let adj = adjacency(&tris);
 
     // Grow each facet from the largest triangle not yet taken, testing every candidate
     // against the seed's plane (not its neighbour's), so a curved surface cannot creep
@@ -273,7 +272,10 @@ pub(crate) fn hull_facets(points: &[DVec3]) -> Result<HullFacets, PoseError> {
 /// The convex hull of the points each moved by a tiny pseudo-random offset, answered
 /// with the original points (see [`JOGGLE_REL`]): our quickhull (see `quickhull.rs`),
 /// or parry's where ours refuses the input (flat, or too close to degenerate).
-fn joggled_hull(points: &[DVec3]) -> Result<(Vec<DVec3>, Vec<[u32; 3]>), PoseError> {
+///
+/// Also returns, per triangle and edge `k` (corner k → k+1), the triangle across it.
+type Hull = (Vec<DVec3>, Vec<[u32; 3]>, Vec<[u32; 3]>);
+fn joggled_hull(points: &[DVec3]) -> Result<Hull, PoseError> {
     let (lo, hi) = points
         .iter()
         .fold((DVec3::INFINITY, DVec3::NEG_INFINITY), |(lo, hi), v| {
@@ -287,8 +289,8 @@ fn joggled_hull(points: &[DVec3]) -> Result<(Vec<DVec3>, Vec<[u32; 3]>), PoseErr
         .enumerate()
         .map(|(i, &p)| (p - centre) + step * jitter(i as u64))
         .collect();
-    let mut tris = Vec::new();
-    if convex_hull(&moved, &mut tris) {
+    let (mut tris, mut adj) = (Vec::new(), Vec::new());
+    if convex_hull(&moved, &mut tris, &mut adj) {
         // Hull vertices in order of first use, renumbered.
         let mut local = vec![NONE; points.len()];
         let mut vertices = Vec::new();
@@ -302,9 +304,11 @@ fn joggled_hull(points: &[DVec3]) -> Result<(Vec<DVec3>, Vec<[u32; 3]>), PoseErr
                 *i = *slot;
             }
         }
-        return Ok((vertices, tris));
+        return Ok((vertices, tris, adj));
     }
-    parry_hull(points, &moved)
+    let (vertices, tris) = parry_hull(points, &moved)?;
+    let adj = adjacency(&tris);
+    Ok((vertices, tris, adj))
 }
 
 /// parry's hull of the `moved` points, answered with the original `points`.

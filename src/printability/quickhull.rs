@@ -56,18 +56,24 @@ thread_local! {
 }
 
 /// Convex hull of `points` as outward-wound triangles (indices into `points`), written
-/// to `tris`. Returns `false` (and leaves `tris` unspecified) for flat or degenerate
+/// to `tris`, and for each triangle and edge `k` (corner k → k+1) the triangle across
+/// it, written to `adj`. Returns `false` (and leaves `tris` unspecified) for flat or degenerate
 /// input, or when rounding made the input too close to degenerate to build a sound hull.
-pub(crate) fn convex_hull(points: &[DVec3], tris: &mut Vec<[u32; 3]>) -> bool {
+pub(crate) fn convex_hull(
+    points: &[DVec3],
+    tris: &mut Vec<[u32; 3]>,
+    adj: &mut Vec<[u32; 3]>,
+) -> bool {
     tris.clear();
+    adj.clear();
     if points.len() < 4 || points.len() >= NONE as usize {
         return false;
     }
-    SCRATCH.with(|s| s.borrow_mut().build(points, tris))
+    SCRATCH.with(|s| s.borrow_mut().build(points, tris, adj))
 }
 
 impl Scratch {
-    fn build(&mut self, p: &[DVec3], tris: &mut Vec<[u32; 3]>) -> bool {
+    fn build(&mut self, p: &[DVec3], tris: &mut Vec<[u32; 3]>, adj: &mut Vec<[u32; 3]>) -> bool {
         self.faces.clear();
         self.seen.clear();
         self.next.clear();
@@ -125,7 +131,20 @@ impl Scratch {
                 return false;
             }
         }
-        tris.extend(self.faces.iter().filter(|f| f.alive).map(|f| f.v));
+        // The live faces renumbered, so that their neighbours can be told by output index.
+        let mut index = std::mem::take(&mut self.stack);
+        index.clear();
+        let mut count = 0;
+        index.extend(self.faces.iter().map(|f| {
+            let i = if f.alive { count } else { NONE };
+            count += u32::from(f.alive);
+            i
+        }));
+        for f in self.faces.iter().filter(|f| f.alive) {
+            tris.push(f.v);
+            adj.push(f.adj.map(|g| index[g as usize]));
+        }
+        self.stack = index;
         true
     }
 
@@ -367,9 +386,16 @@ mod tests {
     #[test]
     fn random_points_lie_inside_a_closed_hull() {
         let pts = pseudo_random(2000);
-        let mut tris = Vec::new();
-        assert!(convex_hull(&pts, &mut tris));
+        let (mut tris, mut adj) = (Vec::new(), Vec::new());
+        assert!(convex_hull(&pts, &mut tris, &mut adj));
         assert_closed(&tris);
+        for (t, tri) in tris.iter().enumerate() {
+            for k in 0..3 {
+                let other = tris[adj[t][k] as usize];
+                let (a, b) = (tri[k], tri[(k + 1) % 3]);
+                assert!((0..3).any(|j| other[j] == b && other[(j + 1) % 3] == a));
+            }
+        }
         for t in &tris {
             let [a, b, c] = t.map(|i| pts[i as usize]);
             let n = (b - a).cross(c - a).normalize();
@@ -386,7 +412,7 @@ mod tests {
             .map(|p| p.normalize() * 7.0 + DVec3::new(100.0, -3.0, 5.0))
             .collect();
         let mut tris = Vec::new();
-        assert!(convex_hull(&pts, &mut tris));
+        assert!(convex_hull(&pts, &mut tris, &mut Vec::new()));
         assert_closed(&tris);
         assert_eq!(tris.len(), 2 * pts.len() - 4);
     }
@@ -397,7 +423,7 @@ mod tests {
             .into_iter()
             .map(|p| DVec3::new(p.x, p.y, 0.0))
             .collect();
-        assert!(!convex_hull(&pts, &mut Vec::new()));
-        assert!(!convex_hull(&pts[..3], &mut Vec::new()));
+        assert!(!convex_hull(&pts, &mut Vec::new(), &mut Vec::new()));
+        assert!(!convex_hull(&pts[..3], &mut Vec::new(), &mut Vec::new()));
     }
 }

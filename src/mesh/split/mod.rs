@@ -14,6 +14,7 @@
 mod cap;
 
 use std::collections::HashMap;
+use std::hash::{BuildHasherDefault, Hasher};
 
 use glam::DVec3;
 
@@ -127,8 +128,13 @@ pub fn split(mesh: &Mesh, plane: &Plane, cut: u32, snap: f64) -> Result<Split, S
         side: &side,
         n,
         extra: Vec::new(),
-        edge_vertex: HashMap::new(),
-        faces: [Vec::new(), Vec::new()],
+        edge_vertex: HashMap::default(),
+        // Most faces of a cell lie wholly on one side: room for all on both saves the
+        // regrowing, which cost more than the memory.
+        faces: [
+            Vec::with_capacity(mesh.face_count() + 64),
+            Vec::with_capacity(mesh.face_count() + 64),
+        ],
         neg_plane_edges: Vec::new(),
     };
     for (&face, &origin) in mesh.faces().iter().zip(mesh.origins()) {
@@ -206,7 +212,7 @@ struct Builder<'a> {
     /// Positions of split vertices; global id = `verts.len() + index`.
     extra: Vec<DVec3>,
     /// Split vertex of each crossing edge, keyed by its sorted endpoints.
-    edge_vertex: HashMap<(u32, u32), u32>,
+    edge_vertex: HashMap<u64, u32, BuildHasherDefault<EdgeHasher>>,
     /// Faces of the negative (0) and positive (1) side, in global ids.
     faces: [Vec<([u32; 3], FaceOrigin)>; 2],
     /// Directed edges of negative-side faces with both ends on the plane.
@@ -232,13 +238,14 @@ impl Builder<'_> {
 
     /// The shared vertex where edge `a`–`b` (on opposite sides) meets the plane.
     fn edge_vertex(&mut self, a: u32, b: u32) -> u32 {
-        let key = (a.min(b), a.max(b));
+        let (lo, hi) = (a.min(b), a.max(b));
+        let key = (u64::from(lo) << 32) | u64::from(hi);
         if let Some(&v) = self.edge_vertex.get(&key) {
             return v;
         }
         // Interpolate from the sorted endpoints so the position does not depend on which
         // face asked first.
-        let (lo, hi) = (key.0 as usize, key.1 as usize);
+        let (lo, hi) = (lo as usize, hi as usize);
         let t = self.dist[lo] / (self.dist[lo] - self.dist[hi]);
         let p = self.verts[lo].lerp(self.verts[hi], t);
         let id = (self.verts.len() + self.extra.len()) as u32;
@@ -328,10 +335,32 @@ fn open_plane_edges(edges: &[(u32, u32)]) -> Vec<(u32, u32)> {
         .collect()
 }
 
+/// A multiplicative hash of an edge key (two vertex ids): SipHash's resistance to
+/// chosen keys buys nothing here and cost a tenth of a split.
+#[derive(Default)]
+struct EdgeHasher(u64);
+
+impl Hasher for EdgeHasher {
+    fn finish(&self) -> u64 {
+        self.0
+    }
+
+    fn write(&mut self, bytes: &[u8]) {
+        for &b in bytes {
+            self.write_u64(u64::from(b));
+        }
+    }
+
+    fn write_u64(&mut self, x: u64) {
+        self.0 = (self.0.rotate_left(5) ^ x).wrapping_mul(0x9e37_79b9_7f4a_7c15);
+    }
+}
+
 /// Builds a mesh from faces in global ids, keeping only the vertices they use.
 fn compact(pool: &[DVec3], faces: &[([u32; 3], FaceOrigin)]) -> Mesh {
     let mut map = vec![u32::MAX; pool.len()];
-    let mut vertices = Vec::new();
+    // A closed half has about half as many vertices as faces.
+    let mut vertices = Vec::with_capacity(faces.len() / 2 + 16);
     let mut out = Vec::with_capacity(faces.len());
     let mut origins = Vec::with_capacity(faces.len());
     for (tri, origin) in faces {
