@@ -76,14 +76,17 @@ fn gather(mesh: &Mesh, face_label: &[u32], count: u32) -> Vec<Mesh> {
     let mut local = vec![u32::MAX; nv];
     for (fi, (f, &l)) in mesh.faces().iter().zip(face_label).enumerate() {
         let (verts, faces, origins) = &mut parts[l as usize];
-        faces.push(f.map(|v| {
-            let slot = &mut local[v as usize];
+        // A loop, not `f.map(…)`: rustc left that closure a call per corner.
+        let mut t = *f;
+        for v in &mut t {
+            let slot = &mut local[*v as usize];
             if *slot == u32::MAX {
                 *slot = verts.len() as u32;
-                verts.push(mesh.vertices()[v as usize]);
+                verts.push(mesh.vertices()[*v as usize]);
             }
-            *slot
-        }));
+            *v = *slot;
+        }
+        faces.push(t);
         origins.push(mesh.origins()[fi]);
     }
     parts

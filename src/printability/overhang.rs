@@ -188,14 +188,17 @@ impl OverhangEvaluator {
             let s = slot[b as usize] as usize;
             slot[b as usize] += 1;
             normal_area[s] = [x, y, z, area];
-            faces[s] = faces_in[f].map(|i| {
-                let r = &mut remap[i as usize];
+            // A loop, not `map(…)`: rustc left that closure a call per corner.
+            let mut t = faces_in[f];
+            for i in &mut t {
+                let r = &mut remap[*i as usize];
                 if *r == u32::MAX {
                     *r = vertices.len() as u32;
-                    vertices.push(mesh.vertices()[i as usize]);
+                    vertices.push(mesh.vertices()[*i as usize]);
                 }
-                *r
-            });
+                *i = *r;
+            }
+            faces[s] = t;
         }
 
         let mut bins = Vec::new();

@@ -364,14 +364,17 @@ fn compact(pool: &[DVec3], faces: &[([u32; 3], FaceOrigin)]) -> Mesh {
     let mut out = Vec::with_capacity(faces.len());
     let mut origins = Vec::with_capacity(faces.len());
     for (tri, origin) in faces {
-        out.push(tri.map(|v| {
-            let slot = &mut map[v as usize];
+        // A loop, not `tri.map(…)`: rustc left that closure a call per corner.
+        let mut t = *tri;
+        for v in &mut t {
+            let slot = &mut map[*v as usize];
             if *slot == u32::MAX {
                 *slot = vertices.len() as u32;
-                vertices.push(pool[v as usize]);
+                vertices.push(pool[*v as usize]);
             }
-            *slot
-        }));
+            *v = *slot;
+        }
+        out.push(t);
         origins.push(*origin);
     }
     Mesh::from_parts_unchecked(vertices, out, origins)
