@@ -312,10 +312,7 @@ fn joggled_hull(points: &[DVec3]) -> Result<Hull, PoseError> {
 }
 
 /// parry's hull of the `moved` points, answered with the original `points`.
-fn parry_hull(
-    points: &[DVec3],
-    moved: &[DVec3],
-) -> Result<(Vec<DVec3>, Vec<[u32; 3]>), PoseError> {
+fn parry_hull(points: &[DVec3], moved: &[DVec3]) -> Result<(Vec<DVec3>, Vec<[u32; 3]>), PoseError> {
     let (hull, tris) = try_convex_hull(moved)?;
     // parry returns copies of the points it used, reordered: find each one's original
     // through a hash table of the moved points (open addressing, linear probing).

@@ -82,9 +82,7 @@ impl Scratch {
         self.start_of.resize(p.len(), NONE);
 
         // Rounding of a distance `n · q − d`: a few ulps of the largest coordinate.
-        let max_abs = p
-            .iter()
-            .fold(0.0f64, |m, q| m.max(q.abs().max_element()));
+        let max_abs = p.iter().fold(0.0f64, |m, q| m.max(q.abs().max_element()));
         let eps = 8.0 * f64::EPSILON * max_abs;
         let Some([a, b, c, d]) = initial_simplex(p, eps) else {
             return false;
