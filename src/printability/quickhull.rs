@@ -325,26 +325,28 @@ fn initial_simplex(p: &[DVec3], eps: f64) -> Option<[u32; 4]> {
         return None;
     }
     let dir = p[b] - p[a];
-    let farthest = |score: &dyn Fn(DVec3) -> f64| {
-        let mut best = (0usize, -1.0);
-        for (i, &q) in p.iter().enumerate() {
-            let s = score(q);
-            if s > best.1 {
-                best = (i, s);
-            }
-        }
-        best
-    };
-    let (c, line2) = farthest(&|q| dir.cross(q - p[a]).length_squared());
+    let (c, line2) = farthest(p, |q| dir.cross(q - p[a]).length_squared());
     if line2.sqrt() / dir.length() <= eps {
         return None;
     }
     let n = dir.cross(p[c] - p[a]).normalize();
-    let (d, dist) = farthest(&|q| n.dot(q - p[a]).abs());
+    let (d, dist) = farthest(p, |q| n.dot(q - p[a]).abs());
     if dist <= eps {
         return None;
     }
     Some([a as u32, b as u32, c as u32, d as u32])
+}
+
+/// The first point with the highest `score`, and the score.
+fn farthest(p: &[DVec3], score: impl Fn(DVec3) -> f64) -> (usize, f64) {
+    let mut best = (0usize, -1.0);
+    for (i, &q) in p.iter().enumerate() {
+        let s = score(q);
+        if s > best.1 {
+            best = (i, s);
+        }
+    }
+    best
 }
 
 #[cfg(test)]

@@ -286,8 +286,14 @@ fn triangulate_region<'a>(
         tris.extend(region);
     }
     let vertices = pts.len();
-    let tris = restore_dropped_points(tris, &next)
-        .filter(|t| covers_boundary_once(t, &next))
+    let mut edges = Vec::new();
+    let tris = restore_dropped_points(tris, &next, &mut edges)
+        .filter(|t| {
+            if edges.is_empty() {
+                sorted_edges(t, &mut edges);
+            }
+            covers_sorted(&edges, &next)
+        })
         .or_else(|| {
             // earcut needs a simple polygon; a surface that folds through itself can
             // give a section that crosses itself. Ear clipping every loop on its own
@@ -405,23 +411,28 @@ fn corners(pts: &[DVec2], tolerance: f64) -> Vec<u32> {
 /// a T-junction, so each triangle `(p, q, x)` on such an edge becomes the fan
 /// `(p, c1, x), (c1, c2, x), …, (ck, q, x)`. The dropped points lie on the segment
 /// `p–q`, so the fan covers the same area.
-fn restore_dropped_points(tris: Vec<[u32; 3]>, next: &[u32]) -> Option<Vec<[u32; 3]>> {
-    let mut directed: Vec<(u32, u32)> = tris
-        .iter()
-        .flat_map(|t| (0..3).map(move |k| (t[k], t[(k + 1) % 3])))
-        .collect();
-    directed.sort_unstable();
+///
+/// `edges` gets the sorted directed edges (see [`sorted_edges`]) of the answer when
+/// nothing had to be restored, and is left empty otherwise.
+fn restore_dropped_points(
+    tris: Vec<[u32; 3]>,
+    next: &[u32],
+    edges: &mut Vec<u64>,
+) -> Option<Vec<[u32; 3]>> {
+    sorted_edges(&tris, edges);
+    let directed = &*edges;
     // Gaps are judged on earcut's own edges only: the fan edges added below are interior
     // by construction.
-    let mut gaps: Vec<(u32, u32)> = directed
+    let gaps: Vec<(u32, u32)> = directed
         .iter()
-        .filter(|&&(p, q)| next[p as usize] != q && directed.binary_search(&(q, p)).is_err())
-        .copied()
+        .map(|&e| ((e >> 32) as u32, e as u32))
+        .filter(|&(p, q)| next[p as usize] != q && directed.binary_search(&edge_key(q, p)).is_err())
         .collect();
     if gaps.is_empty() {
         return Some(tris);
     }
-    gaps.sort_unstable();
+    edges.clear();
+    // (Already sorted: taken in order from the sorted keys.)
     let mut done = Vec::with_capacity(tris.len() + next.len());
     let mut work = tris;
     while let Some(t) = work.pop() {
@@ -449,17 +460,35 @@ fn restore_dropped_points(tris: Vec<[u32; 3]>, next: &[u32]) -> Option<Vec<[u32;
 /// Whether every loop edge is used by exactly one triangle and every other triangle edge
 /// is matched by its reverse: the cap closes the section with no gap or overlap.
 fn covers_boundary_once(tris: &[[u32; 3]], next: &[u32]) -> bool {
-    let mut directed: Vec<(u32, u32)> = tris
-        .iter()
-        .flat_map(|t| (0..3).map(move |k| (t[k], t[(k + 1) % 3])))
-        .collect();
-    directed.sort_unstable();
+    let mut directed = Vec::new();
+    sorted_edges(tris, &mut directed);
+    covers_sorted(&directed, next)
+}
+
+/// The directed edges of `tris` as sorted keys (see [`edge_key`]), written to `out`.
+fn sorted_edges(tris: &[[u32; 3]], out: &mut Vec<u64>) {
+    out.clear();
+    out.extend(
+        tris.iter()
+            .flat_map(|t| (0..3).map(move |k| edge_key(t[k], t[(k + 1) % 3]))),
+    );
+    out.sort_unstable();
+}
+
+/// A directed edge as one integer: sorts like the pair `(a, b)`, compares faster.
+fn edge_key(a: u32, b: u32) -> u64 {
+    (u64::from(a) << 32) | u64::from(b)
+}
+
+/// [`covers_boundary_once`] on the sorted directed edges of the triangles.
+fn covers_sorted(directed: &[u64], next: &[u32]) -> bool {
     if directed.windows(2).any(|w| w[0] == w[1]) {
         return false;
     }
     let mut loop_edges_seen = 0;
-    for &(a, b) in &directed {
-        let reversed = directed.binary_search(&(b, a)).is_ok();
+    for &e in directed {
+        let (a, b) = ((e >> 32) as u32, e as u32);
+        let reversed = directed.binary_search(&edge_key(b, a)).is_ok();
         if next[a as usize] == b {
             // A loop edge with its reverse present would mean two cap triangles overlap.
             if reversed {
