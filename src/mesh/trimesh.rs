@@ -1,5 +1,7 @@
 //! The indexed triangle mesh every other module works on.
 
+use std::sync::OnceLock;
+
 use glam::{DMat3, DVec3};
 
 /// Where a face of a mesh came from: the model's own surface, or the cap of a cut.
@@ -21,11 +23,24 @@ pub enum FaceOrigin {
 /// `vertices.len()`, every vertex is finite, and `origins.len() == faces.len()`.
 /// Faces are wound counter-clockwise seen from outside (right-hand rule gives the
 /// outward normal) when the mesh is consistently oriented.
-#[derive(Clone, Debug, Default, PartialEq)]
+#[derive(Clone, Debug, Default)]
 pub struct Mesh {
     vertices: Vec<DVec3>,
     faces: Vec<[u32; 3]>,
     origins: Vec<FaceOrigin>,
+    /// [`Mesh::volume_and_centroid`], once asked: a piece is asked for it by the split,
+    /// the objective and the pose search in turn. Cleared by every change of geometry.
+    mass: OnceLock<(f64, DVec3)>,
+}
+
+/// Meshes are equal when their parts are; whether the volume was asked yet is no part
+/// of the mesh.
+impl PartialEq for Mesh {
+    fn eq(&self, other: &Mesh) -> bool {
+        self.vertices == other.vertices
+            && self.faces == other.faces
+            && self.origins == other.origins
+    }
 }
 
 /// Axis-aligned bounding box.
@@ -87,6 +102,7 @@ impl Mesh {
             vertices,
             faces,
             origins,
+            mass: OnceLock::new(),
         })
     }
 
@@ -106,6 +122,7 @@ impl Mesh {
             vertices,
             faces,
             origins,
+            mass: OnceLock::new(),
         }
     }
 
@@ -198,6 +215,10 @@ impl Mesh {
     /// Tetrahedra are taken against the bounding-box centre rather than the origin, so
     /// a model far from the origin loses no precision to cancellation.
     pub fn volume_and_centroid(&self) -> (f64, DVec3) {
+        *self.mass.get_or_init(|| self.compute_volume_and_centroid())
+    }
+
+    fn compute_volume_and_centroid(&self) -> (f64, DVec3) {
         let o = self.aabb().map(|b| b.center()).unwrap_or(DVec3::ZERO);
         let mut six_vol = 0.0;
         let mut moment = DVec3::ZERO;
@@ -219,6 +240,7 @@ impl Mesh {
 
     /// Reverses the winding of every face (turns an inside-out mesh right).
     pub fn flip_winding(&mut self) {
+        self.mass = OnceLock::new();
         for f in &mut self.faces {
             f.swap(1, 2);
         }
@@ -228,6 +250,7 @@ impl Mesh {
     ///
     /// A proper rotation keeps the winding outward; callers must not pass reflections.
     pub fn transform(&mut self, rotation: DMat3, translation: DVec3) {
+        self.mass = OnceLock::new();
         for v in &mut self.vertices {
             *v = rotation * *v + translation;
         }
@@ -242,6 +265,7 @@ impl Mesh {
 
     /// Moves every vertex by `offset`.
     pub fn translate(&mut self, offset: DVec3) {
+        self.mass = OnceLock::new();
         for v in &mut self.vertices {
             *v += offset;
         }
@@ -319,6 +343,22 @@ pub(crate) mod tests {
         let mut m = cuboid(DVec3::ZERO, DVec3::new(2.0, 3.0, 4.0));
         m.flip_winding();
         assert!((m.signed_volume() + 24.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn volume_asked_before_a_change_is_not_stale_after_it() {
+        let mut m = cuboid(DVec3::ZERO, DVec3::new(2.0, 3.0, 4.0));
+        let before = m.volume_and_centroid();
+        assert!((before.0 - 24.0).abs() < 1e-9);
+        m.translate(DVec3::X);
+        assert!((m.volume_and_centroid().1 - before.1 - DVec3::X).length() < 1e-12);
+        m.transform(DMat3::from_rotation_z(std::f64::consts::FRAC_PI_2), DVec3::ZERO);
+        assert!((m.volume_and_centroid().1 - DVec3::new(-1.5, 2.0, 2.0)).length() < 1e-12);
+        m.flip_winding();
+        assert!((m.signed_volume() + 24.0).abs() < 1e-9);
+        // A copy that never asked equals one that did.
+        let (v, f, o) = m.clone().into_parts();
+        assert_eq!(Mesh::with_origins(v, f, o).unwrap(), m);
     }
 
     #[test]
