@@ -267,10 +267,20 @@ impl Builder<'_> {
     }
 
     fn distribute(&mut self, face: [u32; 3], origin: FaceOrigin) {
-        let s = face.map(|v| self.side_of(v));
-        let has_neg = s.contains(&NEG);
-        let has_pos = s.contains(&POS);
+        let s = [
+            self.side_of(face[0]),
+            self.side_of(face[1]),
+            self.side_of(face[2]),
+        ];
+        // Compared one by one: `contains` on three bytes went through `memchr`.
+        let has_neg = s[0] == NEG || s[1] == NEG || s[2] == NEG;
+        let has_pos = s[0] == POS || s[1] == POS || s[2] == POS;
+        // Only a face with two corners on the plane can have an edge in it.
+        let on = u8::from(s[0] == ON) + u8::from(s[1] == ON) + u8::from(s[2] == ON);
         match (has_neg, has_pos) {
+            (true, false) | (false, true) if on < 2 => {
+                self.faces[usize::from(has_pos)].push((face, origin));
+            }
             (false, false) => {
                 // Lies in the plane: it bounds the side its outward normal points away
                 // from, so a face looking along +normal closes the negative half.
