@@ -30,7 +30,8 @@ pub struct Mesh {
     origins: Vec<FaceOrigin>,
     /// [`Mesh::volume_and_centroid`], once asked: a piece is asked for it by the split,
     /// the objective and the pose search in turn. Cleared by every change of geometry.
-    mass: OnceLock<(f64, DVec3)>,
+    /// (Boxed, so that a mesh stays small to move.)
+    mass: OnceLock<Box<(f64, DVec3)>>,
 }
 
 /// Meshes are equal when their parts are; whether the volume was asked yet is no part
@@ -215,7 +216,9 @@ impl Mesh {
     /// Tetrahedra are taken against the bounding-box centre rather than the origin, so
     /// a model far from the origin loses no precision to cancellation.
     pub fn volume_and_centroid(&self) -> (f64, DVec3) {
-        *self.mass.get_or_init(|| self.compute_volume_and_centroid())
+        **self
+            .mass
+            .get_or_init(|| Box::new(self.compute_volume_and_centroid()))
     }
 
     fn compute_volume_and_centroid(&self) -> (f64, DVec3) {
@@ -352,7 +355,10 @@ pub(crate) mod tests {
         assert!((before.0 - 24.0).abs() < 1e-9);
         m.translate(DVec3::X);
         assert!((m.volume_and_centroid().1 - before.1 - DVec3::X).length() < 1e-12);
-        m.transform(DMat3::from_rotation_z(std::f64::consts::FRAC_PI_2), DVec3::ZERO);
+        m.transform(
+            DMat3::from_rotation_z(std::f64::consts::FRAC_PI_2),
+            DVec3::ZERO,
+        );
         assert!((m.volume_and_centroid().1 - DVec3::new(-1.5, 2.0, 2.0)).length() < 1e-12);
         m.flip_winding();
         assert!((m.signed_volume() + 24.0).abs() < 1e-9);

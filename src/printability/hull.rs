@@ -120,7 +120,11 @@ pub(crate) fn hull_facets(points: &[DVec3]) -> Result<HullFacets, PoseError> {
             points: points.len(),
         });
     }
-    let (vertices, tris, adj) = joggled_hull(points)?;
+    merge_facets(joggled_hull(points)?)
+}
+
+/// The facets of a triangulated hull (see [`Hull`]).
+fn merge_facets((vertices, tris, adj): Hull) -> Result<HullFacets, PoseError> {
     let (lo, hi) = vertices
         .iter()
         .fold((DVec3::INFINITY, DVec3::NEG_INFINITY), |(lo, hi), v| {
@@ -269,26 +273,15 @@ pub(crate) fn hull_facets(points: &[DVec3]) -> Result<HullFacets, PoseError> {
     })
 }
 
+/// A triangulated hull: its vertices, its triangles, and per triangle and edge `k`
+/// (corner k → k+1) the triangle across it.
+type Hull = (Vec<DVec3>, Vec<[u32; 3]>, Vec<[u32; 3]>);
+
 /// The convex hull of the points each moved by a tiny pseudo-random offset, answered
 /// with the original points (see [`JOGGLE_REL`]): our quickhull (see `quickhull.rs`),
 /// or parry's where ours refuses the input (flat, or too close to degenerate).
-///
-/// Also returns, per triangle and edge `k` (corner k → k+1), the triangle across it.
-type Hull = (Vec<DVec3>, Vec<[u32; 3]>, Vec<[u32; 3]>);
 fn joggled_hull(points: &[DVec3]) -> Result<Hull, PoseError> {
-    let (lo, hi) = points
-        .iter()
-        .fold((DVec3::INFINITY, DVec3::NEG_INFINITY), |(lo, hi), v| {
-            (lo.min(*v), hi.max(*v))
-        });
-    let step = JOGGLE_REL * (hi - lo).length();
-    // Centred, so distances to hull planes round relative to the size, not the position.
-    let centre = (lo + hi) * 0.5;
-    let moved: Vec<DVec3> = points
-        .iter()
-        .enumerate()
-        .map(|(i, &p)| (p - centre) + step * jitter(i as u64))
-        .collect();
+    let moved = joggled(points);
     let (mut tris, mut adj) = (Vec::new(), Vec::new());
     if convex_hull(&moved, &mut tris, &mut adj) {
         // Hull vertices in order of first use, renumbered.
@@ -306,9 +299,31 @@ fn joggled_hull(points: &[DVec3]) -> Result<Hull, PoseError> {
         }
         return Ok((vertices, tris, adj));
     }
-    let (vertices, tris) = parry_hull(points, &moved)?;
+    parry_joggled_hull(points, &moved)
+}
+
+/// parry's hull of the joggled points.
+fn parry_joggled_hull(points: &[DVec3], moved: &[DVec3]) -> Result<Hull, PoseError> {
+    let (vertices, tris) = parry_hull(points, moved)?;
     let adj = adjacency(&tris);
     Ok((vertices, tris, adj))
+}
+
+/// Each point moved by a tiny pseudo-random offset (see [`JOGGLE_REL`]).
+fn joggled(points: &[DVec3]) -> Vec<DVec3> {
+    let (lo, hi) = points
+        .iter()
+        .fold((DVec3::INFINITY, DVec3::NEG_INFINITY), |(lo, hi), v| {
+            (lo.min(*v), hi.max(*v))
+        });
+    let step = JOGGLE_REL * (hi - lo).length();
+    // Centred, so distances to hull planes round relative to the size, not the position.
+    let centre = (lo + hi) * 0.5;
+    points
+        .iter()
+        .enumerate()
+        .map(|(i, &p)| (p - centre) + step * jitter(i as u64))
+        .collect()
 }
 
 /// parry's hull of the `moved` points, answered with the original `points`.
@@ -458,4 +473,107 @@ pub(crate) fn planar_hull_contains(points: &mut [DVec2], p: DVec2, margin: f64) 
         let len = e.length();
         len > 0.0 && e.perp_dot(p - a) / len > margin
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::mesh::{Mesh, Plane, Split, snap_tolerance, split};
+    use crate::test_meshes::{load, synthetic_solid};
+
+    /// The facets of `points` from parry's hull, as before the quickhull.
+    fn parry_facets(points: &[DVec3]) -> HullFacets {
+        merge_facets(parry_joggled_hull(points, &joggled(points)).unwrap()).unwrap()
+    }
+
+    /// Every facet of `a` matches one of `b` (normal, offset, area, corners), one to one.
+    /// Corners may differ by points on the other polygon's edges: where a hull vertex lies
+    /// on an edge of a facet (a split vertex on a cut's outline), whether the joggle left
+    /// it on the hull or a rounding inside decides whether it is a corner.
+    fn assert_same_facets(a: &HullFacets, b: &HullFacets, what: &str) {
+        assert_eq!(a.facets.len(), b.facets.len(), "{what}: facet count");
+        let tol = 1e-9 * a.diagonal;
+        let mut taken = vec![false; b.facets.len()];
+        for (f, fa) in a.facets.iter().enumerate() {
+            let found = (0..b.facets.len()).find(|&g| {
+                let fb = &b.facets[g];
+                !taken[g]
+                    && (fa.normal - fb.normal).length() < 1e-9
+                    && (fa.offset - fb.offset).abs() < tol
+                    && (fa.area - fb.area).abs() < 1e-9 * (1.0 + fa.area)
+                    && same_outline(a, f, b, g, tol)
+                    && same_outline(b, g, a, f, tol)
+            });
+            let g = found.unwrap_or_else(|| panic!("{what}: facet {f} {fa:?} not in parry's"));
+            taken[g] = true;
+        }
+    }
+
+    /// Every corner of facet `f` of `a` is a corner of facet `g` of `b` or lies on its
+    /// outline (within `tol`).
+    fn same_outline(a: &HullFacets, f: usize, b: &HullFacets, g: usize, tol: f64) -> bool {
+        let (s, e) = a.facets[f].corners;
+        let (t, u) = b.facets[g].corners;
+        let theirs = &b.corners[t as usize..u as usize];
+        a.corners[s as usize..e as usize].iter().all(|&i| {
+            let p = a.vertices[i as usize];
+            theirs.iter().any(|&j| b.vertices[j as usize] == p)
+                || b.support_margin(g, p).abs() < tol
+        })
+    }
+
+    fn halves(mesh: &Mesh) -> Vec<Mesh> {
+        let b = mesh.aabb().unwrap();
+        let mut out = vec![mesh.clone()];
+        for (k, n) in [DVec3::Z, DVec3::X, DVec3::new(1.0, 2.0, -0.5)]
+            .iter()
+            .enumerate()
+        {
+            let p = b.center() + b.size() * 0.1 * k as f64;
+            let plane = Plane::new(p, *n).unwrap();
+            if let Ok(Split::Both { negative, positive }) =
+                split(mesh, &plane, 0, snap_tolerance(mesh))
+            {
+                out.extend([negative, positive]);
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn quickhull_gives_parrys_facets_on_the_test_shapes_and_their_halves() {
+        let mut meshes: Vec<(String, Mesh)> = Vec::new();
+        for name in ["sphere", "t_shape", "mushroom", "jack", "torus", "open_box"] {
+            let Some(m) = synthetic_solid(name) else {
+                return;
+            };
+            meshes.push((name.to_string(), m));
+        }
+        if let Some(m) = load("decimated/bunny_10pct.stl") {
+            meshes.push(("bunny".to_string(), crate::mesh::into_solid(m).unwrap()));
+        }
+        for (name, m) in &meshes {
+            for (k, piece) in halves(m).iter().enumerate() {
+                let ours = hull_facets(piece.vertices()).unwrap();
+                let theirs = parry_facets(piece.vertices());
+                assert_same_facets(&ours, &theirs, &format!("{name} piece {k}"));
+            }
+        }
+    }
+
+    #[test]
+    fn quickhull_gives_parrys_facets_on_a_grid_of_coplanar_points() {
+        // Every lattice point of a 6 × 6 × 6 cube: each face holds 36 coplanar points.
+        let mut pts = Vec::new();
+        for x in 0..6 {
+            for y in 0..6 {
+                for z in 0..6 {
+                    pts.push(DVec3::new(x as f64, y as f64, z as f64) * 1.7);
+                }
+            }
+        }
+        let ours = hull_facets(&pts).unwrap();
+        assert_eq!(ours.facets.len(), 6);
+        assert_same_facets(&ours, &parry_facets(&pts), "grid");
+    }
 }
