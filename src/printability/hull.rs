@@ -1,13 +1,14 @@
 //! The faces a piece can rest on: facets of its convex hull, with coplanar hull
 //! triangles merged into one contact polygon each.
 //!
-//! parry's `try_convex_hull` returns triangles; a flat face of the model (a cut face,
-//! the bottom of a box) comes back as many coplanar triangles, each of which alone
-//! may be too small to hold the centre of mass. Merging them gives the real polygon.
+//! The hull (our quickhull in `quickhull.rs`, parry's `try_convex_hull` where ours
+//! refuses) comes as triangles; a flat face of the model (a cut face, the bottom of a
+//! box) comes back as many coplanar triangles, each of which alone may be too small to
+//! hold the centre of mass. Merging them gives the real polygon.
 //!
-//! parry's quickhull is not robust when a flat face holds more points than its corners
-//! (a fan centre, points along an edge: every cut face), so it is given slightly moved
-//! points (see [`JOGGLE_REL`]). Even then its triangulation of a flat face, read with
+//! Neither quickhull is robust when a flat face holds more points than its corners
+//! (a fan centre, points along an edge: every cut face), so both are given slightly
+//! moved points (see [`JOGGLE_REL`]). Even then a triangulation of a flat face, read with
 //! the original points, contains zero-area triangles between collinear points, whose
 //! normals are pure rounding. So only vertex distances decide which triangles form a
 //! facet, the interior of the hull decides which way it faces, and the contact polygon
