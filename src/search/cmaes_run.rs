@@ -51,6 +51,17 @@ pub(crate) enum Schedule {
     Adaptive,
 }
 
+/// What a CMA-ES search starts from: by default nothing but the uncut model.
+#[derive(Debug, Default)]
+pub(crate) struct Start {
+    /// Solutions found before (a global phase's), kept on the front.
+    pub archive: Archive,
+    /// Evaluations spent before.
+    pub evaluations: u64,
+    /// Genomes to scout first, each with as many cuts as the run it seeds.
+    pub seeds: Vec<CutGenome>,
+}
+
 /// Whether going from `before` to `after` is worth the evaluations it took.
 fn gains(before: f64, after: f64) -> bool {
     before - after >= (GAIN_SHARE * before.abs()).max(GAIN_MM2)
@@ -67,25 +78,28 @@ pub(crate) fn cmaes(
     objective: &Objective,
     config: &SearchConfig,
     schedule: Schedule,
+    start: Start,
     progress: &mut dyn FnMut(Progress),
 ) -> Outcome {
     let max_cuts = config.max_cuts.max(1);
     let improved = schedule != Schedule::Paper;
     let adaptive = schedule == Schedule::Adaptive;
-    let mut archive = Archive::default();
+    let Start {
+        mut archive,
+        evaluations,
+        seeds,
+    } = start;
     let uncut = objective.evaluate(&[]);
     archive.offer(&Vec::new(), uncut);
     let mut state = State {
         objective,
         archive,
-        evaluations: 1,
+        evaluations: evaluations + 1,
         iterations: 0,
         planned: max_cuts * MAX_ITERATIONS,
     };
     let mut previous: (CutGenome, f64) = (Vec::new(), uncut.penalised());
-    // Nothing to remove: a cut can only add pieces.
-    let cuts = if adaptive && previous.1 <= 0.0 { 0 } else { max_cuts };
-    for k in 1..=cuts {
+    for k in 1..=max_cuts {
         let run_seed = rng::sub_seed(config.seed, tag::CMAES * 1000 + k as u64);
         let mut start_rng = rng::stream(run_seed, u64::MAX, 0);
         let random_genome = |r: &mut rand_chacha::ChaCha8Rng| -> CutGenome {
@@ -118,6 +132,7 @@ pub(crate) fn cmaes(
             if !previous.0.is_empty() {
                 planned.insert(0, with_previous(random_genome(&mut start_rng)[0]));
             }
+            planned.extend(seeds.iter().filter(|g| g.len() == k).cloned());
             scouts.splice(0..0, planned);
             if adaptive && k == 1 {
                 scouts.extend(grid_cuts().into_iter().map(|c| vec![c]));

@@ -1,7 +1,7 @@
 //! Running a search: the chosen optimiser, and the NSGA-II run (initial population,
 //! generations evaluated in parallel, the Pareto archive, progress reports, polish).
 
-use super::cmaes_run::{Schedule, cmaes};
+use super::cmaes_run::{Schedule, Start, cmaes};
 use super::config::{Method, SearchConfig};
 use super::front::{Archive, Outcome, Progress};
 use super::genome::CutGenome;
@@ -33,10 +33,64 @@ pub fn search(
             } else {
                 Schedule::Paper
             };
-            cmaes(objective, config, schedule, progress)
+            cmaes(objective, config, schedule, Start::default(), progress)
         }
-        Method::Hybrid => cmaes(objective, config, Schedule::Adaptive, progress),
+        Method::Hybrid => hybrid(objective, config, progress),
     }
+}
+
+/// Hybrid: the global phase's NSGA-II population and generations.
+const GLOBAL_POPULATION: usize = 40;
+const GLOBAL_GENERATIONS: usize = 12;
+
+/// A short NSGA-II for the global picture of every cut count, then CMA-ES per cut
+/// count started, among others, from the best it found with that many cuts.
+fn hybrid(
+    objective: &Objective,
+    config: &SearchConfig,
+    progress: &mut dyn FnMut(Progress),
+) -> Outcome {
+    let uncut = objective.evaluate(&[]);
+    if uncut.is_feasible() && uncut.overhang_mm2 <= 0.0 {
+        // Nothing to remove: a cut can only add pieces.
+        let mut archive = Archive::default();
+        archive.offer(&Vec::new(), uncut);
+        return Outcome {
+            front: archive.front(),
+            evaluations: 1,
+        };
+    }
+    let (archive, evaluations) = nsga2(
+        objective,
+        config,
+        GLOBAL_POPULATION,
+        GLOBAL_GENERATIONS,
+        &mut |_| {},
+    );
+    // Inert cuts shape the tree but split nothing: without them a genome cuts the same
+    // pieces, and its length is its cut count, as CMA-ES's run for that count needs.
+    let seeds = archive
+        .front()
+        .into_iter()
+        .filter(|s| !s.genome.is_empty())
+        .filter_map(|s| {
+            let effective = objective.score(&s.genome).ok()?.effective;
+            Some(
+                s.genome
+                    .iter()
+                    .zip(effective)
+                    .filter_map(|(c, e)| e.then_some(*c))
+                    .collect(),
+            )
+        })
+        .collect::<Vec<CutGenome>>();
+    let start = Start {
+        archive,
+        // Finding a seed's effective cuts took one evaluation.
+        evaluations: evaluations + seeds.len() as u64,
+        seeds,
+    };
+    cmaes(objective, config, Schedule::Adaptive, start, progress)
 }
 
 fn moga(
@@ -44,8 +98,31 @@ fn moga(
     config: &SearchConfig,
     progress: &mut dyn FnMut(Progress),
 ) -> Outcome {
+    let (mut archive, evaluations) = nsga2(
+        objective,
+        config,
+        config.population,
+        config.generations,
+        progress,
+    );
+    let polished = polish_front(objective, config.seed, &mut archive);
+    Outcome {
+        front: archive.front(),
+        evaluations: evaluations + polished,
+    }
+}
+
+/// NSGA-II from a random population: every evaluation offered to the archive it
+/// returns, with the evaluations spent.
+fn nsga2(
+    objective: &Objective,
+    config: &SearchConfig,
+    population: usize,
+    generations: usize,
+    progress: &mut dyn FnMut(Progress),
+) -> (Archive, u64) {
     let max_cuts = config.max_cuts.max(1);
-    let population = config.population.max(2);
+    let population = population.max(2);
     let mut archive = Archive::default();
     archive.offer(&Vec::new(), objective.evaluate(&[]));
     // The uncut model, then what the engine counts.
@@ -69,7 +146,7 @@ fn moga(
     let individuals = score(initial, &mut archive);
     let nsga_config = Nsga2Config {
         population,
-        generations: config.generations,
+        generations,
     };
     let mut engine = Nsga2::new(nsga_config, individuals);
     let variation = CutVariation {
@@ -79,26 +156,23 @@ fn moga(
     let breed_seed = rng::sub_seed(config.seed, tag::BREED);
     progress(Progress {
         generation: 0,
-        planned: config.generations,
+        planned: generations,
         evaluations: evaluations(&engine),
         best_overhang_mm2: archive.best_overhang(),
     });
-    for generation in 1..=config.generations {
+    for generation in 1..=generations {
         let offspring = engine.ask(breed_seed, &variation);
         let evaluated = score(offspring, &mut archive);
         engine.tell(evaluated);
         progress(Progress {
             generation,
-            planned: config.generations,
+            planned: generations,
             evaluations: evaluations(&engine),
             best_overhang_mm2: archive.best_overhang(),
         });
     }
-    let polished = polish_front(objective, config.seed, &mut archive);
-    Outcome {
-        front: archive.front(),
-        evaluations: evaluations(&engine) + polished,
-    }
+    let spent = evaluations(&engine);
+    (archive, spent)
 }
 
 /// Fine-tunes every feasible front solution with a short, local CMA-ES and returns
