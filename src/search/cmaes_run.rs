@@ -137,19 +137,30 @@ pub(crate) fn cmaes(
             if adaptive && k == 1 {
                 scouts.extend(grid_cuts().into_iter().map(|c| vec![c]));
             }
-            let scored = state.evaluate_batch(&scouts);
+            let counted = state.evaluate_counted(&scouts);
+            // Hybrid: start from the best scout whose every cut splits material. One
+            // with an inert new cut often ties for best (a cut that misses adds no
+            // piece), but CMA-ES cannot move a cut that changes nothing.
+            let cutting = counted
+                .iter()
+                .filter(|(g, _, cuts)| *cuts as usize == g.len())
+                .map(|(g, v, _)| (g.clone(), *v))
+                .fold(None, keep_best);
+            let scored: Vec<(CutGenome, f64)> =
+                counted.into_iter().map(|(g, v, _)| (g, v)).collect();
             if adaptive && k == 1 {
                 basins = distinct_basins(&scored, ONE_CUT_BASINS);
             }
             best = scored.into_iter().fold(None, keep_best);
+            let start = if adaptive { cutting.or(best.clone()) } else { best.clone() };
             tracing::debug!(
                 k,
                 scouts = scouts.len(),
                 best = best.as_ref().map_or(f64::NAN, |b| b.1),
                 "cma-es scouts"
             );
-            if let Some((g, _)) = &best {
-                mean = g.clone();
+            if let Some((g, _)) = start {
+                mean = g;
                 sigma = SIGMA_SEEDED;
             }
         }
@@ -190,8 +201,15 @@ pub(crate) fn cmaes(
                 best = best.as_ref().map_or(f64::NAN, |b| b.1),
                 "cma-es restart ended"
             );
+
             let budget = if k == 1 { BUDGET_ONE_CUT } else { BUDGET_PER_K };
-            if !improved || spent + 2 * es.lambda() as u64 * 10 > budget {
+            let over = spent + 2 * es.lambda() as u64 * 10 > budget;
+            // Hybrid: a cut count whose first run found nothing better than one cut
+            // fewer gets its wider restart whatever it cost: that restart is where a
+            // new cut finds its place (fertility's second cut, 219 → 157 mm²).
+            let stalled = best.as_ref().is_none_or(|b| !gains(previous.1, b.1));
+            let second_chance = adaptive && k > 1 && restart == 0 && stalled;
+            if !improved || (over && !second_chance) {
                 break;
             }
             // The first run from a seeded start often stalls where it began, and the
@@ -344,6 +362,14 @@ struct State<'a> {
 impl State<'_> {
     /// Evaluates in parallel, records every result, returns (genome, penalised value).
     fn evaluate_batch(&mut self, genomes: &[CutGenome]) -> Vec<(CutGenome, f64)> {
+        self.evaluate_counted(genomes)
+            .into_iter()
+            .map(|(g, v, _)| (g, v))
+            .collect()
+    }
+
+    /// As [`State::evaluate_batch`], with each genome's number of effective cuts.
+    fn evaluate_counted(&mut self, genomes: &[CutGenome]) -> Vec<(CutGenome, f64, u32)> {
         let scores = evaluate_all(self.objective, genomes);
         self.evaluations += scores.len() as u64;
         genomes
@@ -351,7 +377,7 @@ impl State<'_> {
             .zip(scores)
             .map(|(g, f)| {
                 self.archive.offer(g, f);
-                (g.clone(), f.penalised())
+                (g.clone(), f.penalised(), f.cuts)
             })
             .collect()
     }

@@ -167,17 +167,10 @@ fn the_same_seed_gives_the_same_record() {
         cleave()
             .env("RAYON_NUM_THREADS", threads)
             .arg("decompose")
-            .args([
-                "--method",
-                "moga",
-                "--generations",
-                "5",
-                "--population",
-                "12",
-                "--seed",
-                "11",
-                "--out",
-            ])
+            // The default method, with one cut on a small search mesh to stay quick;
+            // simplifying, re-scoring and polishing on a finer copy included.
+            .args(["--max-cuts", "1", "--search-triangles", "1000", "--seed", "11"])
+            .arg("--out")
             .arg(dir.path().join(sub))
             .assert()
             .success();
