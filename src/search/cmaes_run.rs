@@ -203,13 +203,7 @@ pub(crate) fn cmaes(
             );
 
             let budget = if k == 1 { BUDGET_ONE_CUT } else { BUDGET_PER_K };
-            let over = spent + 2 * es.lambda() as u64 * 10 > budget;
-            // Hybrid: a cut count whose first run found nothing better than one cut
-            // fewer gets its wider restart whatever it cost: that restart is where a
-            // new cut finds its place (fertility's second cut, 219 → 157 mm²).
-            let stalled = best.as_ref().is_none_or(|b| !gains(previous.1, b.1));
-            let second_chance = adaptive && k > 1 && restart == 0 && stalled;
-            if !improved || (over && !second_chance) {
+            if !improved || spent + 2 * es.lambda() as u64 * 10 > budget {
                 break;
             }
             // The first run from a seeded start often stalls where it began, and the
