@@ -194,7 +194,14 @@ fn has(v: &Value, path: &str) -> bool {
 
 #[test]
 fn every_key_the_readme_documents_is_written() {
-    let sliced = value(&parse(SLICED_V0).unwrap().to_json());
+    let mut record = parse(SLICED_V0).unwrap();
+    // Written before the search chose its own size and the front was re-scored on
+    // the full mesh: a record written now has both figures.
+    record.settings.search_triangles = Some(8000);
+    for p in &mut record.pareto {
+        p.search_overhang_mm2 = Some(p.overhang_mm2);
+    }
+    let sliced = value(&record.to_json());
     let keys = expand(readme_block("<!-- record keys -->"));
     assert!(keys.len() > 80, "{} keys", keys.len());
     for key in &keys {
