@@ -53,6 +53,16 @@ fn component_labels(mesh: &Mesh) -> Option<(Vec<u32>, u32)> {
         let r2 = find(&mut parent, f[2]);
         link(&mut parent, r, r2);
     }
+    // Most meshes asked are one piece: told by counting roots (one pass over the
+    // vertices, not another over the faces). An unused vertex is a root of its own, so
+    // more than one root only means "count properly".
+    if (0..nv as u32)
+        .filter(|&v| parent[v as usize] == v)
+        .nth(1)
+        .is_none()
+    {
+        return None;
+    }
     // Number the components by first appearance.
     let mut label = vec![u32::MAX; nv];
     let mut count = 0u32;
