@@ -100,6 +100,21 @@ pub struct OverhangEvaluator {
     bed_tolerance: f64,
 }
 
+/// Working memory of [`OverhangEvaluator::new`], kept per thread between calls.
+#[derive(Default)]
+struct Scratch {
+    /// Per face of the mesh: its bin (or `SKIP`), normal and area, renumbered corners.
+    per_face: Vec<(u32, [f64; 4], [u32; 3])>,
+    /// The faces in bin order.
+    order: Vec<u32>,
+    /// Mesh vertex → index into `vertices`.
+    remap: Vec<u32>,
+}
+
+thread_local! {
+    static SCRATCH: std::cell::RefCell<Scratch> = std::cell::RefCell::new(Scratch::default());
+}
+
 /// A run of faces whose normals lie within angle `a` of `axis`.
 #[derive(Clone, Copy, Debug)]
 struct Bin {
@@ -139,67 +154,66 @@ impl OverhangEvaluator {
             let cell = |c: f64| ((c * scale + half) as u32).min(k - 1);
             (side * k + cell(u)) * k + cell(v)
         };
-        // Two passes over the faces (bin, then scatter into bin order) rather than one
-        // into a scratch array: recomputing a cross product costs less than the page
-        // faults of a fresh scratch array the size of the mesh.
-        let unit_cross = |f: usize| {
-            let c = mesh.face_cross(f);
-            let len = c.length();
-            // A zero-area face has no normal and adds no area: it can never count.
-            (len > 0.0 && len.is_finite()).then(|| ([c.x / len, c.y / len, c.z / len], 0.5 * len))
-        };
         const SKIP: u32 = u32::MAX;
-        // The cell depends only on ratios of the components, so the raw cross product
-        // will do; the first pass needs no square root or division for the normal.
-        let ids: Vec<u32> = (0..faces_in.len())
-            .map(|f| {
-                let c = mesh.face_cross(f);
-                let len2 = c.length_squared();
-                if len2 > 0.0 && len2.is_finite() {
-                    bin_of(c.to_array())
-                } else {
-                    SKIP
-                }
-            })
-            .collect();
         let k = k as usize;
         let mut count = vec![0u32; 6 * k * k + 1];
-        for &b in &ids {
-            if b != SKIP {
-                count[b as usize + 1] += 1;
-            }
-        }
-        for b in 1..count.len() {
-            count[b] += count[b - 1];
-        }
-        let kept = count[6 * k * k] as usize;
-        let mut slot = count.clone();
-        let mut normal_area = vec![[0.0; 4]; kept];
-        let mut faces = vec![[0u32; 3]; kept];
-        let mut remap = vec![u32::MAX; mesh.vertices().len()];
         let mut vertices = Vec::with_capacity(mesh.vertices().len());
-        for (f, &b) in ids.iter().enumerate() {
-            if b == SKIP {
-                continue;
-            }
-            let Some(([x, y, z], area)) = unit_cross(f) else {
-                continue;
-            };
-            let s = slot[b as usize] as usize;
-            slot[b as usize] += 1;
-            normal_area[s] = [x, y, z, area];
-            // A loop, not `map(…)`: rustc left that closure a call per corner.
-            let mut t = faces_in[f];
-            for i in &mut t {
-                let r = &mut remap[*i as usize];
-                if *r == u32::MAX {
-                    *r = vertices.len() as u32;
-                    vertices.push(mesh.vertices()[*i as usize]);
+        // One pass over the faces into per-thread scratch (bin, normal and area, corners
+        // renumbered in face order), then a scatter into bin order: the cross product is
+        // computed once, and the scratch, reused, costs no page faults.
+        let (normal_area, faces) = SCRATCH.with(|cell| {
+            let scratch = &mut *cell.borrow_mut();
+            let (per_face, order, remap) = (
+                &mut scratch.per_face,
+                &mut scratch.order,
+                &mut scratch.remap,
+            );
+            per_face.clear();
+            remap.clear();
+            remap.resize(mesh.vertices().len(), u32::MAX);
+            for (f, &tri) in faces_in.iter().enumerate() {
+                let c = mesh.face_cross(f);
+                let len2 = c.length_squared();
+                // A zero-area face has no normal and adds no area: it can never count.
+                if !(len2 > 0.0 && len2.is_finite()) {
+                    per_face.push((SKIP, [0.0; 4], [0; 3]));
+                    continue;
                 }
-                *i = *r;
+                // The cell depends only on ratios of the components: the raw cross
+                // product will do.
+                let b = bin_of(c.to_array());
+                count[b as usize + 1] += 1;
+                let len = len2.sqrt();
+                // A loop, not `map(…)`: rustc left that closure a call per corner.
+                let mut t = tri;
+                for i in &mut t {
+                    let r = &mut remap[*i as usize];
+                    if *r == u32::MAX {
+                        *r = vertices.len() as u32;
+                        vertices.push(mesh.vertices()[*i as usize]);
+                    }
+                    *i = *r;
+                }
+                per_face.push((b, [c.x / len, c.y / len, c.z / len, 0.5 * len], t));
             }
-            faces[s] = t;
-        }
+            for b in 1..count.len() {
+                count[b] += count[b - 1];
+            }
+            let kept = count[6 * k * k] as usize;
+            let mut slot = count.clone();
+            order.clear();
+            order.resize(kept, 0);
+            for (f, &(b, _, _)) in per_face.iter().enumerate() {
+                if b != SKIP {
+                    order[slot[b as usize] as usize] = f as u32;
+                    slot[b as usize] += 1;
+                }
+            }
+            let normal_area: Vec<[f64; 4]> =
+                order.iter().map(|&f| per_face[f as usize].1).collect();
+            let faces: Vec<[u32; 3]> = order.iter().map(|&f| per_face[f as usize].2).collect();
+            (normal_area, faces)
+        });
 
         let mut bins = Vec::new();
         for b in 0..6 * k * k {
