@@ -371,22 +371,25 @@ fn compact(pool: &[DVec3], faces: &[([u32; 3], FaceOrigin)]) -> Mesh {
     let mut map = vec![u32::MAX; pool.len()];
     // A closed half has about half as many vertices as faces.
     let mut vertices = Vec::with_capacity(faces.len() / 2 + 16);
-    let mut out = Vec::with_capacity(faces.len());
-    let mut origins = Vec::with_capacity(faces.len());
-    for (tri, origin) in faces {
-        // A loop, not `tri.map(…)`: rustc left that closure a call per corner.
-        let mut t = *tri;
-        for v in &mut t {
-            let slot = &mut map[*v as usize];
-            if *slot == u32::MAX {
-                *slot = vertices.len() as u32;
-                vertices.push(pool[*v as usize]);
+    // Collected from exact-size iterators rather than pushed face by face: no capacity
+    // test per face, and the origins become a plain copy.
+    let out: Vec<[u32; 3]> = faces
+        .iter()
+        .map(|(tri, _)| {
+            // A loop, not `tri.map(…)`: rustc left that closure a call per corner.
+            let mut t = *tri;
+            for v in &mut t {
+                let slot = &mut map[*v as usize];
+                if *slot == u32::MAX {
+                    *slot = vertices.len() as u32;
+                    vertices.push(pool[*v as usize]);
+                }
+                *v = *slot;
             }
-            *v = *slot;
-        }
-        out.push(t);
-        origins.push(*origin);
-    }
+            t
+        })
+        .collect();
+    let origins: Vec<FaceOrigin> = faces.iter().map(|&(_, origin)| origin).collect();
     Mesh::from_parts_unchecked(vertices, out, origins)
 }
 
