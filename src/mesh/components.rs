@@ -47,6 +47,13 @@ fn component_labels(mesh: &Mesh) -> Option<(Vec<u32>, u32)> {
     let nv = mesh.vertices().len();
     let mut parent: Vec<u32> = (0..nv as u32).collect();
     for f in mesh.faces() {
+        // Corners with one parent are one set already: after the first faces of a
+        // region, most faces are, and the finds (with their path halving) were most
+        // of the cost.
+        let p0 = parent[f[0] as usize];
+        if parent[f[1] as usize] == p0 && parent[f[2] as usize] == p0 {
+            continue;
+        }
         // Three finds per face rather than four: the root of the first union is known.
         let (r0, r1) = (find(&mut parent, f[0]), find(&mut parent, f[1]));
         let r = link(&mut parent, r0, r1);
