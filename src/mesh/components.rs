@@ -152,4 +152,58 @@ mod tests {
             assert!(crate::mesh::check_closed(p).is_ok());
         }
     }
+
+    /// Faces of several boxes interleaved and vertices shuffled, so that the union-find
+    /// meets corners whose sets are not yet joined in every order: each box must still
+    /// come out whole, and a single box as one piece.
+    #[test]
+    fn interleaved_boxes_are_separated_whole() {
+        let boxes = 5u32;
+        let (mut v, mut f) = (Vec::new(), Vec::new());
+        for b in 0..boxes {
+            let lo = DVec3::splat(3.0 * b as f64);
+            let (bv, bf, _) = cuboid(lo, lo + DVec3::ONE).into_parts();
+            let off = v.len() as u32;
+            v.extend(bv);
+            f.push(bf.iter().map(|t| t.map(|i| i + off)).collect::<Vec<_>>());
+        }
+        // Round-robin over the boxes' faces, each face's corners rotated a different way.
+        let faces: Vec<[u32; 3]> = (0..f[0].len())
+            .flat_map(|i| f.iter().map(move |bf| bf[i]))
+            .enumerate()
+            .map(|(k, t)| [t[k % 3], t[(k + 1) % 3], t[(k + 2) % 3]])
+            .collect();
+        // Vertex ids shuffled by a multiplicative permutation (37 is prime to 40).
+        let n = v.len() as u32;
+        let perm = |i: u32| (i * 37 + 11) % n;
+        let mut shuffled = vec![DVec3::ZERO; v.len()];
+        for (i, p) in v.iter().enumerate() {
+            shuffled[perm(i as u32) as usize] = *p;
+        }
+        let faces: Vec<[u32; 3]> = faces.iter().map(|t| t.map(perm)).collect();
+        let parts = connected_components(&Mesh::new(shuffled, faces).unwrap());
+        assert_eq!(parts.len(), boxes as usize);
+        for p in &parts {
+            assert_eq!(p.face_count(), 12);
+            assert!((p.signed_volume() - 1.0).abs() < 1e-12);
+        }
+        let one = cuboid(DVec3::ZERO, DVec3::ONE);
+        assert_eq!(connected_components(&one).len(), 1);
+    }
+
+    /// A face that brings one new corner beside two joined ones, the new corner then
+    /// leading faces of its own: only a union of all three corners of the first keeps
+    /// the two together.
+    #[test]
+    fn a_corner_joined_once_stays_joined() {
+        let v: Vec<DVec3> = (0..12)
+            .map(|i| DVec3::new(i as f64, (i * i % 5) as f64, (i % 3) as f64))
+            .collect();
+        let one = [[0, 1, 2], [1, 2, 3], [3, 4, 5]];
+        let two = one.map(|t| t.map(|i| i + 6));
+        let faces = one.into_iter().chain(two).collect();
+        let parts = connected_components(&Mesh::new(v, faces).unwrap());
+        assert_eq!(parts.len(), 2);
+        assert!(parts.iter().all(|p| p.face_count() == 3));
+    }
 }
