@@ -63,13 +63,7 @@ fn component_labels(mesh: &Mesh) -> Option<(Vec<u32>, u32)> {
     // Most meshes asked are one piece: told by counting roots (one pass over the
     // vertices, not another over the faces). An unused vertex is a root of its own, so
     // more than one root only means "count properly".
-    if (0..nv as u32)
-        .filter(|&v| parent[v as usize] == v)
-        .nth(1)
-        .is_none()
-    {
-        return None;
-    }
+    (0..nv as u32).filter(|&v| parent[v as usize] == v).nth(1)?;
     // Number the components by first appearance.
     let mut label = vec![u32::MAX; nv];
     let mut count = 0u32;
