@@ -475,3 +475,4 @@ fn frame_of(model: &Mesh) -> crate::mesh::Aabb {
         max: DVec3::ZERO,
     })
 }
+

@@ -84,11 +84,7 @@ pub(crate) fn cmaes(
     };
     let mut previous: (CutGenome, f64) = (Vec::new(), uncut.penalised());
     // Nothing to remove: a cut can only add pieces.
-    let cuts = if adaptive && previous.1 <= 0.0 {
-        0
-    } else {
-        max_cuts
-    };
+    let cuts = if adaptive && previous.1 <= 0.0 { 0 } else { max_cuts };
     for k in 1..=cuts {
         let run_seed = rng::sub_seed(config.seed, tag::CMAES * 1000 + k as u64);
         let mut start_rng = rng::stream(run_seed, u64::MAX, 0);
@@ -189,11 +185,7 @@ pub(crate) fn cmaes(
             // one-cut landscape is many-basined, so there it takes two in a row.
             let now = best.as_ref().map_or(f64::INFINITY, |b| b.1);
             if restart as usize >= basins.len().max(1) {
-                misses = if gains(before_restart, now) {
-                    0
-                } else {
-                    misses + 1
-                };
+                misses = if gains(before_restart, now) { 0 } else { misses + 1 };
             }
             before_restart = now;
             let patience = if k == 1 { 2 } else { 1 };
@@ -401,10 +393,7 @@ mod tests {
         assert!(!gains(10.0, 9.7), "0.3 mm² is no gain");
         assert!(gains(10.0, 9.0));
         assert!(!gains(5.0, 5.0) && !gains(5.0, 6.0));
-        assert!(
-            gains(f64::INFINITY, 3.0),
-            "a first feasible value is a gain"
-        );
+        assert!(gains(f64::INFINITY, 3.0), "a first feasible value is a gain");
     }
 
     #[test]
