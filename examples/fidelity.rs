@@ -78,8 +78,13 @@ fn main() {
     // Neighbourhoods of the best few: what a local search must rank right.
     let mut order: Vec<usize> = (0..genomes.len()).collect();
     order.sort_by(|&a, &b| base[a].total_cmp(&base[b]));
-    let hoods: Vec<usize> = order.iter().copied().filter(|&i| i < ones).take(3)
-        .chain(order.iter().copied().filter(|&i| i >= ones).take(3)).collect();
+    let hoods: Vec<usize> = order
+        .iter()
+        .copied()
+        .filter(|&i| i < ones)
+        .take(3)
+        .chain(order.iter().copied().filter(|&i| i >= ones).take(3))
+        .collect();
     let hood_start = genomes.len();
     for (h, &i) in hoods.iter().enumerate() {
         for j in 0..60u64 {
@@ -110,7 +115,9 @@ fn main() {
         let t = std::time::Instant::now();
         let s = simplify(&mesh, n as f64 / mesh.face_count() as f64);
         let v = score(&s.mesh, &genomes);
-        let keep: Vec<usize> = (0..v.len()).filter(|&i| full[i] < 1e9 && v[i] < 1e9).collect();
+        let keep: Vec<usize> = (0..v.len())
+            .filter(|&i| full[i] < 1e9 && v[i] < 1e9)
+            .collect();
         let a: Vec<f64> = keep.iter().map(|&i| full[i]).collect();
         let b: Vec<f64> = keep.iter().map(|&i| v[i]).collect();
         let regret = full[best(&v, 0..v.len())] - full_best;
@@ -125,8 +132,14 @@ fn main() {
         }
         let local_line = format!(
             "      local spearman {:?}  local regret {:?}",
-            local.iter().map(|x| (x * 100.0).round() / 100.0).collect::<Vec<_>>(),
-            local_regret.iter().map(|x| (x * 10.0).round() / 10.0).collect::<Vec<_>>()
+            local
+                .iter()
+                .map(|x| (x * 100.0).round() / 100.0)
+                .collect::<Vec<_>>(),
+            local_regret
+                .iter()
+                .map(|x| (x * 10.0).round() / 10.0)
+                .collect::<Vec<_>>()
         );
         let regret1 = full[best(&v, 0..ones)] - full_best1;
         println!(

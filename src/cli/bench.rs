@@ -217,10 +217,14 @@ pub(crate) fn run(args: BenchArgs) -> anyhow::Result<()> {
         println!(
             "  default decompose ({} cut(s), {:.1} mm²) {:>8.2} s   {} evaluations, {:.0} /s",
             r["decompose_default_cuts"],
-            r["decompose_default_overhang_mm2"].as_f64().unwrap_or_default(),
+            r["decompose_default_overhang_mm2"]
+                .as_f64()
+                .unwrap_or_default(),
             r["decompose_default_s"].as_f64().unwrap_or_default(),
             r["decompose_default_evaluations"],
-            r["decompose_default_evaluations_per_s"].as_f64().unwrap_or_default()
+            r["decompose_default_evaluations_per_s"]
+                .as_f64()
+                .unwrap_or_default()
         );
     }
     Ok(())

@@ -475,4 +475,3 @@ fn frame_of(model: &Mesh) -> crate::mesh::Aabb {
         max: DVec3::ZERO,
     })
 }
-

@@ -152,7 +152,11 @@ pub(crate) fn cmaes(
                 basins = distinct_basins(&scored, ONE_CUT_BASINS);
             }
             best = scored.into_iter().fold(None, keep_best);
-            let start = if adaptive { cutting.or(best.clone()) } else { best.clone() };
+            let start = if adaptive {
+                cutting.or(best.clone())
+            } else {
+                best.clone()
+            };
             tracing::debug!(
                 k,
                 scouts = scouts.len(),
@@ -212,7 +216,11 @@ pub(crate) fn cmaes(
             // one-cut landscape is many-basined, so there it takes two in a row.
             let now = best.as_ref().map_or(f64::INFINITY, |b| b.1);
             if restart as usize >= basins.len().max(1) {
-                misses = if gains(before_restart, now) { 0 } else { misses + 1 };
+                misses = if gains(before_restart, now) {
+                    0
+                } else {
+                    misses + 1
+                };
             }
             before_restart = now;
             let patience = if k == 1 { 2 } else { 1 };
@@ -428,7 +436,10 @@ mod tests {
         assert!(!gains(10.0, 9.7), "0.3 mm² is no gain");
         assert!(gains(10.0, 9.0));
         assert!(!gains(5.0, 5.0) && !gains(5.0, 6.0));
-        assert!(gains(f64::INFINITY, 3.0), "a first feasible value is a gain");
+        assert!(
+            gains(f64::INFINITY, 3.0),
+            "a first feasible value is a gain"
+        );
     }
 
     #[test]

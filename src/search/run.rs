@@ -188,7 +188,13 @@ fn polish_front(objective: &Objective, seed: u64, archive: &mut Archive) -> u64 
             continue;
         }
         let run_seed = rng::sub_seed(seed, tag::POLISH * 1000 + i as u64);
-        spent += polish(objective, &start.genome, run_seed, &PolishConfig::default(), archive);
+        spent += polish(
+            objective,
+            &start.genome,
+            run_seed,
+            &PolishConfig::default(),
+            archive,
+        );
     }
     spent
 }

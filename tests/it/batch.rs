@@ -8,8 +8,14 @@ use crate::util::sample;
 /// `cleave decompose` with a search small enough for a test.
 fn decompose() -> Command {
     let mut c = Command::cargo_bin("cleave").unwrap();
-    c.arg("decompose")
-        .args(["--method", "moga", "--generations", "3", "--population", "8"]);
+    c.arg("decompose").args([
+        "--method",
+        "moga",
+        "--generations",
+        "3",
+        "--population",
+        "8",
+    ]);
     c
 }
 

@@ -354,8 +354,7 @@ fn broken_inputs_fail_with_a_reason_and_the_daemon_goes_on() {
 fn after_sigkill_at_any_point_every_job_completes_once() {
     let root = tempfile::tempdir().unwrap();
     // A job of a few seconds, so that the kills land inside it.
-    let slower =
-        "settle_seconds = 0.3\n[search]\nmethod = \"moga\"\npopulation = 40\ngenerations = 40\nsimplify = 1.0\n";
+    let slower = "settle_seconds = 0.3\n[search]\nmethod = \"moga\"\npopulation = 40\ngenerations = 40\nsimplify = 1.0\n";
     let mut d = Daemon::start(root.path(), slower);
     // Kill at several moments of a job: right after the claim, during the search,
     // and later (writing pieces and pictures, publishing). Where each kill lands
@@ -389,7 +388,8 @@ fn after_sigkill_at_any_point_every_job_completes_once() {
 #[test]
 fn sigterm_stops_within_seconds_and_the_job_is_redone() {
     let root = tempfile::tempdir().unwrap();
-    let slow = "settle_seconds = 0.3\n[search]\nmethod = \"moga\"\npopulation = 50\ngenerations = 200\n";
+    let slow =
+        "settle_seconds = 0.3\n[search]\nmethod = \"moga\"\npopulation = 50\ngenerations = 200\n";
     let mut d = Daemon::start(root.path(), slow);
     drop_file(&d, &sample(), "long.stl");
     d.wait_for("the job to run", Duration::from_secs(30), |d| {

@@ -259,7 +259,15 @@ fn a_result_whose_pieces_do_not_fit_fails_with_the_attempt_kept_beside_it() {
             "--population",
             "12",
         ])
-        .args(["--method", "moga", "--generations", "6", "--simplify", "0.2", "--out"])
+        .args([
+            "--method",
+            "moga",
+            "--generations",
+            "6",
+            "--simplify",
+            "0.2",
+            "--out",
+        ])
         .arg(root.path().join("cli"))
         .arg(shared.join("decimated/dolphin_10pct.stl"))
         .output()

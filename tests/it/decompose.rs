@@ -169,7 +169,14 @@ fn the_same_seed_gives_the_same_record() {
             .arg("decompose")
             // The default method, with one cut on a small search mesh to stay quick;
             // simplifying, re-scoring and polishing on a finer copy included.
-            .args(["--max-cuts", "1", "--search-triangles", "1000", "--seed", "11"])
+            .args([
+                "--max-cuts",
+                "1",
+                "--search-triangles",
+                "1000",
+                "--seed",
+                "11",
+            ])
             .arg("--out")
             .arg(dir.path().join(sub))
             .assert()
@@ -220,7 +227,15 @@ fn apply_reproduces_a_stored_solution() {
     let dir = tempfile::tempdir().unwrap();
     cleave()
         .arg("decompose")
-        .args(["--method", "moga", "--generations", "5", "--population", "12", "--out"])
+        .args([
+            "--method",
+            "moga",
+            "--generations",
+            "5",
+            "--population",
+            "12",
+            "--out",
+        ])
         .arg(dir.path().join("a"))
         .assert()
         .success();
@@ -245,13 +260,24 @@ fn sample_record(args: &[&str]) -> Value {
     let dir = tempfile::tempdir().unwrap();
     let out = cleave()
         .arg("decompose")
-        .args(["--method", "moga", "--generations", "5", "--population", "12"])
+        .args([
+            "--method",
+            "moga",
+            "--generations",
+            "5",
+            "--population",
+            "12",
+        ])
         .args(args)
         .args(["--no-labels", "--json", "--out"])
         .arg(dir.path())
         .output()
         .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     serde_json::from_slice(&out.stdout).unwrap()
 }
 
@@ -266,10 +292,19 @@ fn the_front_is_scored_on_the_full_mesh_and_the_chosen_point_is_the_summary() {
     assert_eq!(chosen.len(), 1);
     let summary = v["overhang_mm2"].as_f64().unwrap();
     let point = chosen[0]["overhang_mm2"].as_f64().unwrap();
-    assert!((point - summary).abs() < 1e-3, "front {point} vs summary {summary}");
-    assert_eq!(chosen[0]["cuts"].as_u64(), Some(v["cuts"].as_array().unwrap().len() as u64));
+    assert!(
+        (point - summary).abs() < 1e-3,
+        "front {point} vs summary {summary}"
+    );
+    assert_eq!(
+        chosen[0]["cuts"].as_u64(),
+        Some(v["cuts"].as_array().unwrap().len() as u64)
+    );
     let differs = front.iter().any(|p| {
-        let (full, search) = (p["overhang_mm2"].as_f64(), p["search_overhang_mm2"].as_f64());
+        let (full, search) = (
+            p["overhang_mm2"].as_f64(),
+            p["search_overhang_mm2"].as_f64(),
+        );
         full.zip(search).is_some_and(|(f, s)| (f - s).abs() > 0.01)
     });
     assert!(differs, "{front:?}");
