@@ -106,13 +106,16 @@ pub(crate) fn run(args: BenchArgs) -> anyhow::Result<()> {
         });
 
         // Fitness evaluations as the search makes them: random genomes of 1..=6 cuts,
-        // one thread, then a generation of 50 evaluated with rayon.
+        // one thread, then a generation of 50 evaluated with rayon. Without the memo,
+        // which would answer every repeat of the 200 genomes from its caches: this
+        // measures the geometry.
         let objective = Objective::new(
             mesh.clone(),
             mesh.aabb().context("empty model")?,
             mesh.signed_volume(),
             ObjectiveConfig::default(),
-        );
+        )
+        .with_memo(None);
         let genomes: Vec<_> = (0..200)
             .map(|i| random_genome(&mut rng::stream(7, 0, i), 6))
             .collect();

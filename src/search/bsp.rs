@@ -1,5 +1,7 @@
 //! The BSP tree a genome decodes to, and applying it to a mesh.
 
+use std::borrow::Cow;
+
 use crate::mesh::{Mesh, Plane, Split, SplitError, solid_components, split};
 
 /// What applying a tree of cuts to a mesh gave.
@@ -19,13 +21,114 @@ impl Applied {
     }
 }
 
+#[derive(Clone, Copy)]
 enum Node {
-    Leaf(Vec<Mesh>),
+    Leaf,
     Inner {
         plane: usize,
         neg: usize,
         pos: usize,
     },
+}
+
+/// The shape of a BSP tree: which node each plane split, without any mesh.
+///
+/// Each plane after the first descends the tree by the side of its point against each
+/// node's plane (negative → left) and splits the leaf cell it lands in; cells are
+/// convex, so no mesh test is needed to place it. Node 0 is the root; the children of
+/// the node plane `i` splits are nodes `2i + 1` (negative) and `2i + 2` (positive).
+struct Tree {
+    nodes: Vec<Node>,
+    /// For each plane, the node it split.
+    split: Vec<usize>,
+}
+
+impl Tree {
+    fn new(planes: &[Plane]) -> Tree {
+        let mut nodes = vec![Node::Leaf];
+        let mut split = Vec::with_capacity(planes.len());
+        for (i, plane) in planes.iter().enumerate() {
+            let mut at = 0;
+            while let Node::Inner { plane: p, neg, pos } = nodes[at] {
+                at = if planes[p].signed_distance(plane.point) < 0.0 {
+                    neg
+                } else {
+                    pos
+                };
+            }
+            let neg = nodes.len();
+            nodes.extend([Node::Leaf, Node::Leaf]);
+            nodes[at] = Node::Inner {
+                plane: i,
+                neg,
+                pos: neg + 1,
+            };
+            split.push(at);
+        }
+        Tree { nodes, split }
+    }
+
+    /// Leaves left to right, each with its path from the root: (plane, positive side).
+    /// Piece numbers follow this order, not the insertion order.
+    fn leaves(&self) -> Vec<(usize, Vec<(usize, bool)>)> {
+        let mut leaves = Vec::new();
+        let mut stack = vec![(0, Vec::new())];
+        while let Some((n, path)) = stack.pop() {
+            match self.nodes[n] {
+                Node::Leaf => leaves.push((n, path)),
+                Node::Inner { plane, neg, pos } => {
+                    let mut right = path.clone();
+                    right.push((plane, true));
+                    let mut left = path;
+                    left.push((plane, false));
+                    stack.push((pos, right));
+                    stack.push((neg, left));
+                }
+            }
+        }
+        leaves
+    }
+}
+
+/// The leaves of the tree `planes` build, left to right, each as its path from the
+/// root: (plane index, whether the cell lies on the plane's positive side).
+///
+/// A leaf's content depends only on this path, which is what lets the objective
+/// memoise cells; [`apply_cuts`] lists its pieces in the same order.
+pub(crate) fn leaf_paths(planes: &[Plane]) -> Vec<Vec<(usize, bool)>> {
+    Tree::new(planes)
+        .leaves()
+        .into_iter()
+        .map(|(_, path)| path)
+        .collect()
+}
+
+/// The meshes of one cell cut by `plane`: (negative side, positive side, whether the
+/// plane split any material). `diagonal` is the model's, for dropping specks.
+///
+/// Takes each mesh as a `Cow` so that a mesh wholly on one side is moved, not copied,
+/// when the caller owns it.
+pub(crate) fn split_cell<'a>(
+    meshes: impl IntoIterator<Item = Cow<'a, Mesh>>,
+    plane: &Plane,
+    tag: u32,
+    snap: f64,
+    diagonal: f64,
+) -> Result<(Vec<Mesh>, Vec<Mesh>, bool), SplitError> {
+    let (mut negs, mut poss) = (Vec::new(), Vec::new());
+    let mut cut_material = false;
+    for m in meshes {
+        match split(&m, plane, tag, snap)? {
+            Split::Both { negative, positive } => {
+                cut_material = true;
+                negs.extend(solid_components(negative, diagonal));
+                poss.extend(solid_components(positive, diagonal));
+            }
+            Split::Negative => negs.push(m.into_owned()),
+            Split::Positive => poss.push(m.into_owned()),
+        }
+    }
+    Ok((negs, poss, cut_material))
 }
 
 /// Inserts the planes in order into a BSP tree and cuts `mesh` by it.
@@ -36,55 +139,28 @@ enum Node {
 /// `FaceOrigin::Cap(i)`. `snap` is the split's snapping distance.
 pub fn apply_cuts(mesh: &Mesh, planes: &[Plane], snap: f64) -> Result<Applied, SplitError> {
     let diagonal = mesh.aabb().map_or(0.0, |b| b.diagonal());
-    let mut nodes = vec![Node::Leaf(vec![mesh.clone()])];
+    let tree = Tree::new(planes);
+    let mut cells: Vec<Vec<Mesh>> = vec![Vec::new(); tree.nodes.len()];
+    cells[0].push(mesh.clone());
     let mut effective = Vec::with_capacity(planes.len());
-    for (i, plane) in planes.iter().enumerate() {
-        let mut at = 0;
-        while let Node::Inner { plane: p, neg, pos } = nodes[at] {
-            at = if planes[p].signed_distance(plane.point) < 0.0 {
-                neg
-            } else {
-                pos
-            };
-        }
-        let Node::Leaf(meshes) = std::mem::replace(&mut nodes[at], Node::Leaf(Vec::new())) else {
-            unreachable!("descent ends at a leaf");
-        };
-        let (mut negs, mut poss) = (Vec::new(), Vec::new());
-        let mut cut_material = false;
-        for m in meshes {
-            match split(&m, plane, i as u32, snap)? {
-                Split::Both { negative, positive } => {
-                    cut_material = true;
-                    negs.extend(solid_components(negative, diagonal));
-                    poss.extend(solid_components(positive, diagonal));
-                }
-                Split::Negative => negs.push(m),
-                Split::Positive => poss.push(m),
-            }
-        }
+    for (i, (plane, &at)) in planes.iter().zip(&tree.split).enumerate() {
+        let meshes = std::mem::take(&mut cells[at]);
+        let (negs, poss, cut_material) = split_cell(
+            meshes.into_iter().map(Cow::Owned),
+            plane,
+            i as u32,
+            snap,
+            diagonal,
+        )?;
         effective.push(cut_material);
-        let neg = nodes.len();
-        nodes.push(Node::Leaf(negs));
-        nodes.push(Node::Leaf(poss));
-        nodes[at] = Node::Inner {
-            plane: i,
-            neg,
-            pos: neg + 1,
-        };
+        cells[2 * i + 1] = negs;
+        cells[2 * i + 2] = poss;
     }
-    // Leaves left to right, so piece numbers follow the tree and not the insertion order.
-    let mut pieces = Vec::new();
-    let mut stack = vec![0];
-    while let Some(n) = stack.pop() {
-        match std::mem::replace(&mut nodes[n], Node::Leaf(Vec::new())) {
-            Node::Leaf(meshes) => pieces.extend(meshes),
-            Node::Inner { neg, pos, .. } => {
-                stack.push(pos);
-                stack.push(neg);
-            }
-        }
-    }
+    let pieces = tree
+        .leaves()
+        .into_iter()
+        .flat_map(|(n, _)| std::mem::take(&mut cells[n]))
+        .collect();
     Ok(Applied { pieces, effective })
 }
 

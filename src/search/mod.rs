@@ -22,6 +22,7 @@ mod cmaes_run;
 mod config;
 pub mod front;
 pub mod genome;
+mod memo;
 pub mod objective;
 mod run;
 
@@ -29,5 +30,6 @@ pub use bsp::{Applied, apply_cuts};
 pub use config::{Method, SearchConfig};
 pub use front::{Archive, Outcome, Progress, Solution, choose};
 pub use genome::{Cut, CutGenome, cut_genes, cut_plane, genome_from_genes};
+pub use memo::{MAX_CELL_BYTES, MIN_CELL_BYTES, MemoStats, default_cell_bytes};
 pub use objective::{Objective, ObjectiveConfig, Scored, ScoredPiece};
 pub use run::search;

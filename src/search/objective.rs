@@ -1,6 +1,9 @@
 //! The objective: how much overhang a decomposition leaves, with how many cuts, and
 //! whether its pieces are printable at all (big enough, fitting the printer).
 
+use std::collections::HashMap;
+use std::sync::Arc;
+
 use rayon::prelude::*;
 
 use crate::mesh::{Aabb, Mesh, SplitError, snap_tolerance};
@@ -9,6 +12,7 @@ use crate::printability::{Pose, PoseOptions, best_pose};
 use super::bsp::{Applied, apply_cuts};
 use super::fitness::Fitness;
 use super::genome::{Cut, CutGenome, cut_plane};
+use super::memo::{Job, Leaves, Memo, MemoStats, PieceScore, default_cell_bytes};
 
 /// Violation charged for a genome whose cuts could not be applied (a cap that would not
 /// close): far worse than any piece-size or build-volume shortfall.
@@ -61,27 +65,50 @@ pub struct Scored {
 /// Genes are decoded against `frame`, the full model's bounding box, so the same genome
 /// means the same planes on the simplified mesh the search sees and on the full mesh
 /// the pieces are cut from.
+///
+/// By default it memoises the cells of the BSP trees it evaluates (see
+/// [`with_memo`](Self::with_memo)); clones share the memo.
 #[derive(Clone, Debug)]
 pub struct Objective {
     mesh: Mesh,
     frame: Aabb,
     snap: f64,
+    diagonal: f64,
     min_piece_mm3: f64,
     config: ObjectiveConfig,
+    memo: Option<Arc<Memo>>,
 }
 
 impl Objective {
     /// An objective on `mesh` (closed, outward), decoding genes in `frame`; the minimum
-    /// piece volume is a fraction of `model_volume_mm3`.
+    /// piece volume is a fraction of `model_volume_mm3`. It memoises cells within
+    /// [`default_cell_bytes`].
     pub fn new(mesh: Mesh, frame: Aabb, model_volume_mm3: f64, config: ObjectiveConfig) -> Self {
         let snap = snap_tolerance(&mesh);
+        let diagonal = mesh.aabb().map_or(0.0, |b| b.diagonal());
+        let memo = Some(Arc::new(Memo::new(default_cell_bytes(&mesh))));
         Objective {
             mesh,
             frame,
             snap,
+            diagonal,
             min_piece_mm3: config.min_piece_fraction.max(0.0) * model_volume_mm3,
             config,
+            memo,
         }
+    }
+
+    /// This objective with a fresh memo holding at most `cell_bytes` of cell meshes, or
+    /// with none (every evaluation from scratch). Results are the same bit for bit
+    /// either way; only the time differs.
+    pub fn with_memo(mut self, cell_bytes: Option<u64>) -> Self {
+        self.memo = cell_bytes.map(|b| Arc::new(Memo::new(b)));
+        self
+    }
+
+    /// How much work the memo saved so far, if there is one.
+    pub fn memo_stats(&self) -> Option<MemoStats> {
+        self.memo.as_ref().map(|m| m.stats())
     }
 
     /// The mesh scored.
@@ -97,8 +124,8 @@ impl Objective {
     /// The score of `genome` (hot path: used thousands of times per search); a genome
     /// whose cuts cannot be applied scores as broken, worse than any other shortfall.
     pub fn evaluate(&self, genome: &[Cut]) -> Fitness {
-        match self.score(genome) {
-            Ok(scored) => scored.fitness,
+        match self.fitness_of(genome) {
+            Ok(fitness) => fitness,
             Err(_) => Fitness {
                 overhang_mm2: f64::INFINITY,
                 cuts: genome.len() as u32,
@@ -111,48 +138,149 @@ impl Objective {
     /// be applied to the mesh.
     pub fn score(&self, genome: &[Cut]) -> Result<Scored, SplitError> {
         let planes: Vec<_> = genome.iter().map(|c| cut_plane(c, &self.frame)).collect();
-        let Applied { pieces, effective } = apply_cuts(&self.mesh, &planes, self.snap)?;
-        let mut overhang = 0.0;
-        let mut violation = 0.0;
-        let pieces: Vec<ScoredPiece> = pieces
-            .into_iter()
-            .map(|mesh| {
-                let volume_mm3 = mesh.signed_volume();
-                if volume_mm3 < self.min_piece_mm3 {
-                    // In (0, 1] per piece: how much of the minimum is missing.
-                    violation += (self.min_piece_mm3 - volume_mm3.max(0.0)) / self.min_piece_mm3;
-                }
-                let pose = best_pose(&mesh, &self.config.pose).ok();
-                match &pose {
-                    Some(p) => {
-                        overhang += p.overhang_mm2;
-                        violation += p.oversize;
-                    }
-                    None => violation += NO_POSE_VIOLATION,
-                }
-                ScoredPiece {
-                    mesh,
-                    volume_mm3,
-                    pose,
-                }
-            })
-            .collect();
+        let (pieces, effective): (Vec<ScoredPiece>, Vec<bool>) = match &self.memo {
+            None => {
+                let Applied { pieces, effective } = apply_cuts(&self.mesh, &planes, self.snap)?;
+                let pieces = pieces
+                    .into_iter()
+                    .map(|mesh| {
+                        let PieceScore { volume_mm3, pose } = self.piece_score(&mesh);
+                        ScoredPiece {
+                            mesh,
+                            volume_mm3,
+                            pose,
+                        }
+                    })
+                    .collect();
+                (pieces, effective)
+            }
+            Some(memo) => {
+                let Leaves {
+                    leaves,
+                    effective,
+                    meshes,
+                } = memo.leaves(&self.job(&planes), true)?;
+                let pieces = leaves
+                    .iter()
+                    .zip(meshes.unwrap_or_default())
+                    .flat_map(|(leaf, meshes)| leaf.pieces.iter().cloned().zip(meshes))
+                    .map(|(PieceScore { volume_mm3, pose }, mesh)| ScoredPiece {
+                        mesh,
+                        volume_mm3,
+                        pose,
+                    })
+                    .collect();
+                (pieces, effective)
+            }
+        };
+        let fitness = self.fitness(
+            pieces.iter().map(|p| (p.volume_mm3, p.pose.as_ref())),
+            &effective,
+        );
         Ok(Scored {
-            fitness: Fitness {
-                overhang_mm2: overhang,
-                cuts: effective.iter().filter(|&&e| e).count() as u32,
-                violation,
-            },
+            fitness,
             effective,
             pieces,
         })
+    }
+
+    /// [`evaluate`](Self::evaluate) without the pieces: from the memo's leaf scores
+    /// where it has them, so a genome whose leaves are all known touches no mesh.
+    fn fitness_of(&self, genome: &[Cut]) -> Result<Fitness, SplitError> {
+        let Some(memo) = &self.memo else {
+            return self.score(genome).map(|s| s.fitness);
+        };
+        let planes: Vec<_> = genome.iter().map(|c| cut_plane(c, &self.frame)).collect();
+        let Leaves {
+            leaves, effective, ..
+        } = memo.leaves(&self.job(&planes), false)?;
+        let pieces = leaves
+            .iter()
+            .flat_map(|leaf| &leaf.pieces)
+            .map(|p| (p.volume_mm3, p.pose.as_ref()));
+        Ok(self.fitness(pieces, &effective))
+    }
+
+    fn job<'a>(
+        &'a self,
+        planes: &'a [crate::mesh::Plane],
+    ) -> Job<'a, impl Fn(&Mesh) -> PieceScore> {
+        Job {
+            mesh: &self.mesh,
+            planes,
+            snap: self.snap,
+            diagonal: self.diagonal,
+            score: |m: &Mesh| self.piece_score(m),
+        }
+    }
+
+    /// What one piece adds to the score: its volume and best pose.
+    fn piece_score(&self, mesh: &Mesh) -> PieceScore {
+        PieceScore {
+            volume_mm3: mesh.signed_volume(),
+            pose: best_pose(mesh, &self.config.pose).ok(),
+        }
+    }
+
+    /// The score of pieces (volume, pose), summed in their order: both ways of
+    /// evaluating add the same numbers in the same order, so they agree bit for bit.
+    fn fitness<'a>(
+        &self,
+        pieces: impl Iterator<Item = (f64, Option<&'a Pose>)>,
+        effective: &[bool],
+    ) -> Fitness {
+        let mut overhang = 0.0;
+        let mut violation = 0.0;
+        for (volume_mm3, pose) in pieces {
+            if volume_mm3 < self.min_piece_mm3 {
+                // In (0, 1] per piece: how much of the minimum is missing.
+                violation += (self.min_piece_mm3 - volume_mm3.max(0.0)) / self.min_piece_mm3;
+            }
+            match pose {
+                Some(p) => {
+                    overhang += p.overhang_mm2;
+                    violation += p.oversize;
+                }
+                None => violation += NO_POSE_VIOLATION,
+            }
+        }
+        Fitness {
+            overhang_mm2: overhang,
+            cuts: effective.iter().filter(|&&e| e).count() as u32,
+            violation,
+        }
     }
 }
 
 /// Evaluates genomes in parallel, results in input order (so the archive and the
 /// selection see them in the same order however rayon schedules the work).
+///
+/// With a memo, a genome repeated in the batch (same genes, bit for bit) is evaluated
+/// once: NSGA-II breeds copies of its parents whenever neither crossover nor mutation
+/// fires.
 pub(crate) fn evaluate_all(objective: &Objective, genomes: &[CutGenome]) -> Vec<Fitness> {
-    genomes.par_iter().map(|g| objective.evaluate(g)).collect()
+    let Some(memo) = &objective.memo else {
+        return genomes.par_iter().map(|g| objective.evaluate(g)).collect();
+    };
+    let mut first: HashMap<Vec<[u64; 5]>, usize> = HashMap::new();
+    let mut unique = Vec::new();
+    let slots: Vec<usize> = genomes
+        .iter()
+        .enumerate()
+        .map(|(i, g)| {
+            let bits = g.iter().map(|c| c.map(f64::to_bits)).collect();
+            *first.entry(bits).or_insert_with(|| {
+                unique.push(i);
+                unique.len() - 1
+            })
+        })
+        .collect();
+    memo.count_batch(genomes.len(), genomes.len() - unique.len());
+    let scores: Vec<Fitness> = unique
+        .par_iter()
+        .map(|&i| objective.evaluate(&genomes[i]))
+        .collect();
+    slots.into_iter().map(|s| scores[s]).collect()
 }
 
 #[cfg(test)]
