@@ -12,10 +12,11 @@
 //! - leaves: the score (volume, pose) of each piece of a leaf cell, and which splits
 //!   on its path cut material, so a genome whose leaves are all known needs no mesh.
 //!
-//! A third, smaller cache keys piece scores by the piece's geometry (a 128-bit hash of
-//! its exact vertex and face bits, with the counts): a third of the splits a search
-//! makes cut no material and so leave a known piece under a new path, and a cut through
-//! one component of a cell leaves the others as they were.
+//! A third, small cache keys piece scores by the piece's own path: the splits that cut
+//! it (plane bits, side, which component), skipping those that left it whole. A third
+//! of the splits a search makes cut no material in their cell, and a cut through one
+//! component of a cell leaves the others as they were: such a piece is known under a
+//! new cell path.
 //!
 //! Cap faces inside the caches are tagged by depth along the path ([`depth_tag`]),
 //! since the genome index of a plane differs between genomes that share the path;
@@ -87,10 +88,24 @@ pub(crate) fn depth_tag(depth: usize) -> u32 {
     u32::MAX - depth as u32
 }
 
-/// A cell's meshes (caps tagged by depth) and, for each step of its path, whether
-/// that split cut material.
+/// One split that cut a piece's ancestor: the plane's bits, the side, and which of
+/// the resulting components on that side it was.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+struct PieceStep {
+    plane: [u64; 6],
+    positive: bool,
+    component: u32,
+}
+
+/// The splits a piece came from, in order; its geometry depends on nothing else (the
+/// depth tags of its caps aside, which scores ignore).
+type PieceKey = Vec<PieceStep>;
+
+/// A cell's meshes (caps tagged by depth) with their piece keys and, for each step of
+/// its path, whether that split cut material.
 struct Cell {
     meshes: Vec<Mesh>,
+    keys: Vec<PieceKey>,
     cuts: Vec<bool>,
 }
 
@@ -130,52 +145,21 @@ impl Weighter<Path, Arc<Cell>> for CellWeight {
             + path_bytes(path)
             + cell.cuts.len() as u64
             + cell.meshes.iter().map(mesh_bytes).sum::<u64>()
-    }
-}
-
-/// A piece's geometry: vertex and face counts and a 128-bit hash of their exact bits.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
-struct Geometry {
-    vertices: usize,
-    faces: usize,
-    hash: [u64; 2],
-}
-
-impl Geometry {
-    /// Two SipHash streams with different leading salts make the 128 bits: the chance
-    /// that two of a search's ~10⁴ distinct pieces collide is ~10⁻³⁰.
-    fn of(mesh: &Mesh) -> Geometry {
-        use std::hash::{DefaultHasher, Hash, Hasher};
-        let hash = [0u8, 1].map(|salt| {
-            let mut h = DefaultHasher::new();
-            salt.hash(&mut h);
-            for v in mesh.vertices() {
-                h.write_u64(v.x.to_bits());
-                h.write_u64(v.y.to_bits());
-                h.write_u64(v.z.to_bits());
-            }
-            for f in mesh.faces() {
-                h.write_u32(f[0]);
-                h.write_u32(f[1]);
-                h.write_u32(f[2]);
-            }
-            h.finish()
-        });
-        Geometry {
-            vertices: mesh.vertices().len(),
-            faces: mesh.faces().len(),
-            hash,
-        }
+            + cell
+                .keys
+                .iter()
+                .map(|k| std::mem::size_of_val(k.as_slice()) as u64)
+                .sum::<u64>()
     }
 }
 
 #[derive(Clone)]
 struct PieceWeight;
 
-impl Weighter<Geometry, PieceScore> for PieceWeight {
-    fn weight(&self, _: &Geometry, _: &PieceScore) -> u64 {
+impl Weighter<PieceKey, PieceScore> for PieceWeight {
+    fn weight(&self, key: &PieceKey, _: &PieceScore) -> u64 {
         ENTRY_OVERHEAD
-            + (std::mem::size_of::<Geometry>() + std::mem::size_of::<PieceScore>()) as u64
+            + (std::mem::size_of_val(key.as_slice()) + std::mem::size_of::<PieceScore>()) as u64
     }
 }
 
@@ -232,7 +216,7 @@ struct Counters {
 pub(crate) struct Memo {
     cells: Cache<Path, Arc<Cell>, CellWeight>,
     leaves: Cache<Path, Arc<Leaf>, LeafWeight>,
-    pieces: Cache<Geometry, PieceScore, PieceWeight>,
+    pieces: Cache<PieceKey, PieceScore, PieceWeight>,
     counters: Counters,
 }
 
@@ -347,7 +331,8 @@ impl Memo {
                             pieces: cell
                                 .meshes
                                 .iter()
-                                .map(|m| self.piece(m, &job.score))
+                                .zip(&cell.keys)
+                                .map(|(m, key)| self.piece(key, m, &job.score))
                                 .collect(),
                         });
                         self.leaves.insert(path, leaf.clone());
@@ -367,16 +352,20 @@ impl Memo {
         })
     }
 
-    /// The score of `mesh`, from the memo if a piece of the same geometry was scored.
-    fn piece(&self, mesh: &Mesh, score: impl Fn(&Mesh) -> PieceScore) -> PieceScore {
+    /// The score of `mesh`, from the memo if the piece with its key was scored.
+    fn piece(
+        &self,
+        key: &PieceKey,
+        mesh: &Mesh,
+        score: impl Fn(&Mesh) -> PieceScore,
+    ) -> PieceScore {
         self.counters.pieces_needed.fetch_add(1, Relaxed);
-        let key = Geometry::of(mesh);
-        if let Some(known) = self.pieces.get(&key) {
+        if let Some(known) = self.pieces.get(key) {
             return known;
         }
         self.counters.pieces_scored.fetch_add(1, Relaxed);
         let fresh = score(mesh);
-        self.pieces.insert(key, fresh.clone());
+        self.pieces.insert(key.clone(), fresh.clone());
         fresh
     }
 
@@ -392,6 +381,7 @@ impl Memo {
             // The root is the model itself; it is never stored.
             return Ok(Arc::new(Cell {
                 meshes: vec![job.mesh.clone()],
+                keys: vec![Vec::new()],
                 cuts: Vec::new(),
             }));
         };
@@ -403,41 +393,69 @@ impl Memo {
             return Ok(cell);
         }
         let parent_path = &path[..path.len() - 1];
-        let (parent_meshes, parent_cuts): (&[Mesh], &[bool]);
+        let root_key = [Vec::new()];
+        let (parent_meshes, parent_keys, parent_cuts): (&[Mesh], &[PieceKey], &[bool]);
         let parent;
         if parent_path.is_empty() {
             // Split the model in place rather than copying it into a root cell.
-            (parent_meshes, parent_cuts) = (std::slice::from_ref(job.mesh), &[]);
+            (parent_meshes, parent_keys, parent_cuts) =
+                (std::slice::from_ref(job.mesh), &root_key, &[]);
         } else {
             parent = self.cell(job, parent_indexed, parent_path, local)?;
-            (parent_meshes, parent_cuts) = (&parent.meshes, &parent.cuts);
+            (parent_meshes, parent_keys, parent_cuts) =
+                (&parent.meshes, &parent.keys, &parent.cuts);
         }
         let depth = parent_path.len();
-        let (negs, poss, cut_material) = split_cell(
-            parent_meshes.iter().map(Cow::Borrowed),
-            &job.planes[plane],
-            depth_tag(depth),
-            job.snap,
-            job.diagonal,
-        )?;
+        let bits = path[depth].plane;
+        let mut sides: [(Vec<Mesh>, Vec<PieceKey>); 2] = Default::default();
+        let mut cut_material = false;
+        // Mesh by mesh, in order, as `split_cell` goes through a cell: the same pieces
+        // in the same order, each with the key of the splits it came from.
+        for (mesh, key) in parent_meshes.iter().zip(parent_keys) {
+            let (negs, poss, cut) = split_cell(
+                [Cow::Borrowed(mesh)],
+                &job.planes[plane],
+                depth_tag(depth),
+                job.snap,
+                job.diagonal,
+            )?;
+            cut_material |= cut;
+            for (side, meshes) in [negs, poss].into_iter().enumerate() {
+                let (out, keys) = &mut sides[side];
+                for (component, m) in meshes.into_iter().enumerate() {
+                    let mut k = key.clone();
+                    if cut {
+                        k.push(PieceStep {
+                            plane: bits,
+                            positive: side == 1,
+                            component: component as u32,
+                        });
+                    }
+                    out.push(m);
+                    keys.push(k);
+                }
+            }
+        }
         self.counters.splits_done.fetch_add(1, Relaxed);
         let mut cuts = parent_cuts.to_vec();
         cuts.push(cut_material);
-        let mut child = |meshes: Vec<Mesh>, positive: bool| -> Arc<Cell> {
-            let mut key = parent_path.to_vec();
-            key.push(Step {
+        let mut child = |(meshes, keys): (Vec<Mesh>, Vec<PieceKey>), positive: bool| {
+            let mut path = parent_path.to_vec();
+            path.push(Step {
                 positive,
-                ..path[depth]
+                plane: bits,
             });
             let cell = Arc::new(Cell {
                 meshes,
+                keys,
                 cuts: cuts.clone(),
             });
-            self.cells.insert(key.clone(), cell.clone());
-            local.insert(key, cell.clone());
+            self.cells.insert(path.clone(), cell.clone());
+            local.insert(path, cell.clone());
             cell
         };
-        let (neg, pos) = (child(negs, false), child(poss, true));
+        let [neg, pos] = sides;
+        let (neg, pos) = (child(neg, false), child(pos, true));
         Ok(if positive { pos } else { neg })
     }
 }
