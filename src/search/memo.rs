@@ -638,15 +638,22 @@ mod tests {
     }
 
     /// The figures of the report: `cargo test --release --lib memo_figures -- --ignored
-    /// --nocapture` (the paper's MOGA run and CMA-ES on bunny_10pct, searched as given).
+    /// --nocapture` (the paper's MOGA run on bunny_10pct, searched as given; the
+    /// variables below choose others).
     #[test]
     #[ignore = "measurement, not a check"]
     fn memo_figures() {
-        let Some(mesh) = load("decimated/bunny_10pct.stl") else {
+        let var = |name: &str, default: &str| std::env::var(name).unwrap_or(default.into());
+        let Some(mesh) = load(&var("MEMO_MODEL", "decimated/bunny_10pct.stl")) else {
             return;
         };
+        let simplify: f64 = var("MEMO_SIMPLIFY", "1").parse().unwrap();
+        let mesh = if simplify < 1.0 {
+            crate::mesh::simplify(&mesh, simplify).mesh
+        } else {
+            mesh
+        };
         // MEMO_FIGURES="moga" or "moga cmaes", MEMO_BYTES="0 268435456" (0: no memo).
-        let var = |name: &str, default: &str| std::env::var(name).unwrap_or(default.into());
         let methods = var("MEMO_FIGURES", "moga");
         let budgets = var("MEMO_BYTES", "0 1");
         for method in methods.split_whitespace() {

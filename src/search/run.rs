@@ -23,10 +23,14 @@ pub fn search(
             evaluations: 1,
         };
     }
-    match config.method {
+    let outcome = match config.method {
         Method::Moga => moga(objective, config, progress),
         Method::Cmaes => super::cmaes_run::cmaes(objective, config, progress),
+    };
+    if let Some(memo) = objective.memo_stats() {
+        tracing::debug!(?memo, "search done");
     }
+    outcome
 }
 
 fn moga(
