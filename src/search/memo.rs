@@ -2,26 +2,29 @@
 //!
 //! The meshes in a cell depend only on the path of planes (and sides) that leads to it
 //! from the root, not on the rest of the genome. NSGA-II copies cuts bit for bit from
-//! parents to children and CMA-ES scouts extend the best genome so far, so the same
-//! paths recur across a generation and across generations. Two bounded caches, both
-//! keyed by the exact path (plane bits and side, in order, compared in full, so a hit
-//! is the very result a fresh evaluation gives):
+//! parents to children, so the same paths recur across a generation and across
+//! generations. Three bounded caches, each keyed by an exact path (plane bits and
+//! side, in order, compared in full, so a hit is the very result a fresh evaluation
+//! gives):
 //!
 //! - cells: the meshes of a node, so a later cut below it need not re-split its
 //!   ancestors (heavy: bounded by bytes);
 //! - leaves: the score (volume, pose) of each piece of a leaf cell, and which splits
-//!   on its path cut material, so a genome whose leaves are all known needs no mesh.
+//!   on its path cut material, so a genome whose leaves are all known needs no mesh;
+//! - pieces: the score of one piece, keyed by the piece's own path (the splits that
+//!   cut it: plane bits, side, which component; those that left it whole skipped). A
+//!   third of the splits a search makes cut no material in their cell, and a cut
+//!   through one component of a cell leaves the others as they were: such a piece is
+//!   known under a new cell path.
 //!
-//! A third, small cache keys piece scores by the piece's own path: the splits that cut
-//! it (plane bits, side, which component), skipping those that left it whole. A third
-//! of the splits a search makes cut no material in their cell, and a cut through one
-//! component of a cell leaves the others as they were: such a piece is known under a
-//! new cell path.
+//! CMA-ES samples every gene anew, so its candidates share no path and gain nothing
+//! (it pays ~1 % for the bookkeeping).
 //!
 //! Cap faces inside the caches are tagged by depth along the path ([`depth_tag`]),
 //! since the genome index of a plane differs between genomes that share the path;
-//! [`Memo::pieces`] retags them with the genome's indices. A piece's score depends on
-//! its geometry alone, never on face origins, so scores need no retagging.
+//! [`Memo::leaves`], asked for meshes, retags them with the genome's indices. A
+//! piece's score depends on its geometry alone, never on face origins, so scores need
+//! no retagging.
 
 use std::borrow::Cow;
 use std::collections::HashMap;
@@ -36,16 +39,16 @@ use crate::printability::Pose;
 
 use super::bsp::{leaf_paths, split_cell};
 
-/// Default byte budget of the cell meshes: [`CELLS_PER_MODEL`] copies of the model,
-/// within [`MIN_CELL_BYTES`] and [`MAX_CELL_BYTES`].
+/// Default byte budget of the cell meshes: 256 copies of the model's mesh, within
+/// [`MIN_CELL_BYTES`] and [`MAX_CELL_BYTES`].
 pub fn default_cell_bytes(mesh: &Mesh) -> u64 {
     (CELLS_PER_MODEL * mesh_bytes(mesh)).clamp(MIN_CELL_BYTES, MAX_CELL_BYTES)
 }
 
 /// Model-sized meshes the cells may hold. NSGA-II's working set is the current
 /// population's trees, ~100 genomes of up to 13 cells each, together a few hundred
-/// models' worth; on the paper's run (bunny_10pct, 50 × 50) 256 copies (57 MB) find
-/// all but 2 % of the splits an unbounded memo finds, 128 copies all but 3 %.
+/// models' worth; on the paper's run (bunny_10pct, 50 × 50) 256 copies (57 MB) make
+/// 3 % more splits than an unbounded memo, 150 copies (32 MiB) 3.3 %.
 const CELLS_PER_MODEL: u64 = 256;
 /// Below this the tables' own overhead dominates; small models get this much.
 pub const MIN_CELL_BYTES: u64 = 32 << 20;
@@ -55,7 +58,7 @@ pub const MAX_CELL_BYTES: u64 = 256 << 20;
 /// Byte budget of the leaf scores: ~0.5 kB a leaf, so some 60 000 leaves, far more
 /// than a search revisits; small beside the cells.
 const LEAF_BYTES: u64 = 32 << 20;
-/// Byte budget of the piece scores by geometry: ~0.3 kB a piece.
+/// Byte budget of the piece scores: ~0.3 kB a piece.
 const PIECE_BYTES: u64 = 16 << 20;
 /// Rough per-entry overhead of a cache entry beyond its contents (Arc, key, slot).
 const ENTRY_OVERHEAD: u64 = 96;
