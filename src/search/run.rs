@@ -25,7 +25,7 @@ pub fn search(
             evaluations: 1,
         };
     }
-    match config.method {
+    let outcome = match config.method {
         Method::Moga => moga(objective, config, progress),
         Method::Cmaes => {
             let schedule = if config.cmaes_seeded {
@@ -36,7 +36,11 @@ pub fn search(
             cmaes(objective, config, schedule, Start::default(), progress)
         }
         Method::Hybrid => hybrid(objective, config, progress),
+    };
+    if let Some(memo) = objective.memo_stats() {
+        tracing::debug!(?memo, "search done");
     }
+    outcome
 }
 
 /// Hybrid: the global phase's NSGA-II population and generations.
