@@ -222,11 +222,17 @@ pub fn decompose(
         front,
         mut evaluations,
     } = search(&prepared.search, &config.search, progress);
+    // A model searched as given needs no second opinion.
+    let as_given = prepared.search_is_full();
     let mut points: Vec<FrontPoint> = front
         .par_iter()
         .map(|s| FrontPoint {
             genome: s.genome.clone(),
-            fitness: prepared.full.evaluate(&s.genome),
+            fitness: if as_given {
+                s.fitness
+            } else {
+                prepared.full.evaluate(&s.genome)
+            },
             search_fitness: s.fitness,
         })
         .collect();
@@ -234,7 +240,9 @@ pub fn decompose(
         // The uncut model is always a candidate, so the front always has a solution.
         points.push(prepared.point(Vec::new()));
     }
-    evaluations += points.len() as u64;
+    if !as_given {
+        evaluations += points.len() as u64;
+    }
     let tolerance = config.overhang_tolerance * prepared.source.overhang_best_pose_mm2;
     let (mut front, mut chosen_index) = choose_on_full(points, tolerance);
     let (polished, spent) = prepared.polish(&front[chosen_index], config.search.seed);
@@ -373,6 +381,11 @@ struct Prepared {
 }
 
 impl Prepared {
+    /// Whether the search ran on the full mesh itself.
+    fn search_is_full(&self) -> bool {
+        self.source.search_fraction >= 1.0
+    }
+
     /// `genome` scored on the full and on the search mesh.
     fn point(&self, genome: CutGenome) -> FrontPoint {
         FrontPoint {

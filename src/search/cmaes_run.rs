@@ -64,6 +64,10 @@ pub(crate) struct Start {
 
 /// Whether going from `before` to `after` is worth the evaluations it took.
 fn gains(before: f64, after: f64) -> bool {
+    if before >= crate::search::fitness::INFEASIBLE_OFFSET {
+        // Still breaking a constraint: any step towards keeping it counts.
+        return after < before;
+    }
     before - after >= (GAIN_SHARE * before.abs()).max(GAIN_MM2)
 }
 

@@ -433,7 +433,7 @@ fn max_cuts_0_leaves_the_model_uncut_with_every_other_setting_at_its_default() {
     // The flags' defaults are the settings' defaults (and so the daemon's).
     let d = cleave::settings::SearchSettings::default();
     let s = &v["settings"];
-    assert_eq!(v["method"], "moga");
+    assert_eq!(v["method"], "hybrid");
     assert_eq!(v["seed"], d.seed);
     assert_eq!(s["max_cuts"], 0);
     assert_eq!(s["population"], d.population);

@@ -22,7 +22,7 @@ fn check_config_accepts_the_example() {
     assert!(text.contains("cleave.toml: OK"), "{text}");
     assert!(text.contains("root /var/lib/cleave"), "{text}");
     assert!(text.contains("1 worker,"), "{text}");
-    assert!(text.contains("method moga"), "{text}");
+    assert!(text.contains("method hybrid"), "{text}");
 }
 
 /// Runs `cleave check-config` on a file with `text` and returns the error line.

@@ -271,12 +271,36 @@ fn key_order(v: &Value, at: &str, out: &mut Vec<String>) {
     }
 }
 
+/// Key paths in the order the text has them, list items as `[]`, each once.
+fn shape(v: &Value) -> Vec<String> {
+    let mut all = Vec::new();
+    key_order(v, "", &mut all);
+    let mut out: Vec<String> = Vec::new();
+    for k in all {
+        let mut k = k;
+        while let (Some(a), Some(b)) = (k.find('['), k.find(']')) {
+            if b < a {
+                break;
+            }
+            k.replace_range(a..=b, "<>");
+        }
+        let k = k.replace("<>", "[]");
+        if !out.contains(&k) {
+            out.push(k);
+        }
+    }
+    out
+}
+
 #[test]
-fn the_sample_record_keeps_the_keys_and_values_it_had_before_it_had_a_version() {
+fn the_sample_record_keeps_the_keys_it_had_before_it_had_a_version() {
+    // Values changed on purpose since (the front is scored on the full mesh and the
+    // choice polished there); the keys a reader relies on stay, in their order, with
+    // the search mesh's figure added. The old settings, so `simplify` is written.
     let dir = tempfile::tempdir().unwrap();
     cleave()
         .arg("decompose")
-        .arg("--out")
+        .args(["--method", "moga", "--simplify", "0.1", "--out"])
         .arg(dir.path())
         .assert()
         .success();
@@ -284,10 +308,18 @@ fn the_sample_record_keeps_the_keys_and_values_it_had_before_it_had_a_version() 
     let written = record(&result);
     assert_eq!(written["format"], "cleave-assembly");
     assert_eq!(written["version"], 1);
-    assert_same_record(fixture("assembly-v0.json"), written);
+    let added = [".format", ".version", ".pareto[].search_overhang_mm2"];
+    let same = |old: Value, new: &Value| {
+        let new: Vec<String> = shape(new)
+            .into_iter()
+            .filter(|k| !added.contains(&k.as_str()))
+            .collect();
+        assert_eq!(shape(&old), new);
+    };
+    same(fixture("assembly-v0.json"), &written);
     let Some(_) = prusa_slicer() else { return };
     cleave().arg("verify").arg(&result).assert().success();
-    assert_same_record(fixture("assembly-v0-sliced.json"), record(&result));
+    same(fixture("assembly-v0-sliced.json"), &record(&result));
 }
 
 #[test]
