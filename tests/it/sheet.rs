@@ -195,64 +195,6 @@ fn fixture(name: &str) -> Value {
     serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
 }
 
-/// A record without what changes from run to run or came with the version.
-fn without_timings(mut v: Value) -> Value {
-    let o = v.as_object_mut().unwrap();
-    for key in ["format", "version", "wall_s"] {
-        o.shift_remove(key);
-    }
-    if let Some(s) = o.get_mut("slicing").and_then(Value::as_object_mut) {
-        s.shift_remove("wall_s");
-    }
-    v
-}
-
-/// The differences between two records, one line each, for a readable failure.
-fn differences(old: &Value, new: &Value, at: &str, out: &mut Vec<String>) {
-    match (old, new) {
-        (Value::Object(a), Value::Object(b)) => {
-            for (k, va) in a {
-                match b.get(k) {
-                    Some(vb) => differences(va, vb, &format!("{at}.{k}"), out),
-                    None => out.push(format!("{at}.{k} is gone")),
-                }
-            }
-            for k in b.keys().filter(|k| !a.contains_key(*k)) {
-                out.push(format!("{at}.{k} is new"));
-            }
-        }
-        (Value::Array(a), Value::Array(b)) if a.len() == b.len() => {
-            for (i, (va, vb)) in a.iter().zip(b).enumerate() {
-                differences(va, vb, &format!("{at}[{i}]"), out);
-            }
-        }
-        // The slicer's own figures vary by a unit in the last place from run to run
-        // (its threads): a second of 6 hours, 0.01 mm of 42 m of filament.
-        (Value::Number(a), Value::Number(b)) if at.starts_with(".slicing") => {
-            let (a, b) = (a.as_f64().unwrap(), b.as_f64().unwrap());
-            if (a - b).abs() > 1e-3 * a.abs().max(1.0) {
-                out.push(format!("{at}: {a} became {b}"));
-            }
-        }
-        _ if old != new => out.push(format!("{at}: {old} became {new}")),
-        _ => {}
-    }
-}
-
-fn assert_same_record(old: Value, new: Value) {
-    let (old, new) = (without_timings(old), without_timings(new));
-    let mut diff = Vec::new();
-    differences(&old, &new, "", &mut diff);
-    assert!(diff.is_empty(), "{}", diff.join("\n"));
-    // The order of the keys too, as a reader of the text sees it.
-    let keys = |v: &Value| -> Vec<String> {
-        let mut out = Vec::new();
-        key_order(v, "", &mut out);
-        out
-    };
-    assert_eq!(keys(&old), keys(&new));
-}
-
 /// Every key path in the order the text has them.
 fn key_order(v: &Value, at: &str, out: &mut Vec<String>) {
     match v {
