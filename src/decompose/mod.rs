@@ -470,12 +470,14 @@ fn prepare(model: &Mesh, config: &DecomposeConfig) -> Result<Prepared, Decompose
     let polish_fraction = fidelity::polish_fraction(model, searched.mesh.face_count());
     let polish = (polish_fraction < 1.0).then(|| {
         let mid = fidelity::resample(model, polish_fraction);
-        Objective::new(mid.mesh, frame, volume, shrunk(mid.simplified))
+        Objective::new(mid.mesh, frame, volume, shrunk(mid.simplified)).with_memo(None)
     });
     Ok(Prepared {
         search: Objective::new(searched.mesh, frame, volume, shrunk(searched.simplified)),
         polish,
-        full: Objective::new(model.clone(), frame, volume, config.objective),
+        // A few hundred evaluations at most, each moving every gene: a memo of
+        // full-resolution cells would hold memory for no hits.
+        full: Objective::new(model.clone(), frame, volume, config.objective).with_memo(None),
         source,
     })
 }

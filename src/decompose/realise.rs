@@ -25,7 +25,7 @@ pub(super) fn realise(
 ) -> Result<Cut, DecomposeError> {
     let frame = frame_of(model);
     let objective = &config.objective;
-    let full = Objective::new(model.clone(), frame, source.volume_mm3, *objective);
+    let full = Objective::new(model.clone(), frame, source.volume_mm3, *objective).with_memo(None);
     let scored = full.score(genome)?;
     // Cap ids are genome positions; number the effective cuts 0, 1, … for people.
     let mut cut_number = vec![usize::MAX; genome.len()];

@@ -3,6 +3,7 @@
 
 use super::cmaes_run::{Schedule, Start, cmaes};
 use super::config::{Method, SearchConfig};
+use super::fitness::Fitness;
 use super::front::{Archive, Outcome, Progress};
 use super::genome::CutGenome;
 use super::nsga2::{CutVariation, Individual, Nsga2, Nsga2Config, random_genome};
@@ -18,12 +19,7 @@ pub fn search(
 ) -> Outcome {
     if config.max_cuts == 0 {
         // No cut allowed: the uncut model is the whole front, whatever the method.
-        let mut archive = Archive::default();
-        archive.offer(&Vec::new(), objective.evaluate(&[]));
-        return Outcome {
-            front: archive.front(),
-            evaluations: 1,
-        };
+        return uncut_only(objective.evaluate(&[]));
     }
     let outcome = match config.method {
         Method::Moga => moga(objective, config, progress),
@@ -43,6 +39,16 @@ pub fn search(
     outcome
 }
 
+/// The outcome of a search that evaluated the uncut model and nothing else.
+fn uncut_only(uncut: Fitness) -> Outcome {
+    let mut archive = Archive::default();
+    archive.offer(&Vec::new(), uncut);
+    Outcome {
+        front: archive.front(),
+        evaluations: 1,
+    }
+}
+
 /// Hybrid: the global phase's NSGA-II population and generations.
 const GLOBAL_POPULATION: usize = 40;
 const GLOBAL_GENERATIONS: usize = 12;
@@ -57,12 +63,7 @@ fn hybrid(
     let uncut = objective.evaluate(&[]);
     if uncut.is_feasible() && uncut.overhang_mm2 <= 0.0 {
         // Nothing to remove: a cut can only add pieces.
-        let mut archive = Archive::default();
-        archive.offer(&Vec::new(), uncut);
-        return Outcome {
-            front: archive.front(),
-            evaluations: 1,
-        };
+        return uncut_only(uncut);
     }
     let (archive, evaluations) = nsga2(
         objective,

@@ -11,6 +11,16 @@ fn cleave() -> Command {
     Command::cargo_bin("cleave").unwrap()
 }
 
+/// Flags of a quick NSGA-II search on the command line.
+const QUICK_MOGA: [&str; 6] = [
+    "--method",
+    "moga",
+    "--generations",
+    "5",
+    "--population",
+    "12",
+];
+
 /// A quick search: enough to see that a shape needs no cut.
 fn quick(method: Method, seed: u64) -> DecomposeConfig {
     let mut c = DecomposeConfig::default();
@@ -227,15 +237,8 @@ fn apply_reproduces_a_stored_solution() {
     let dir = tempfile::tempdir().unwrap();
     cleave()
         .arg("decompose")
-        .args([
-            "--method",
-            "moga",
-            "--generations",
-            "5",
-            "--population",
-            "12",
-            "--out",
-        ])
+        .args(QUICK_MOGA)
+        .arg("--out")
         .arg(dir.path().join("a"))
         .assert()
         .success();
@@ -260,14 +263,7 @@ fn sample_record(args: &[&str]) -> Value {
     let dir = tempfile::tempdir().unwrap();
     let out = cleave()
         .arg("decompose")
-        .args([
-            "--method",
-            "moga",
-            "--generations",
-            "5",
-            "--population",
-            "12",
-        ])
+        .args(QUICK_MOGA)
         .args(args)
         .args(["--no-labels", "--json", "--out"])
         .arg(dir.path())
