@@ -22,7 +22,13 @@ fn main() {
         mesh.clone(),
         frame,
         mesh.signed_volume(),
-        ObjectiveConfig::default(),
+        ObjectiveConfig {
+            // `JOINT_RADIUS=3.25` scores as the default decomposition does with connectors.
+            joint_radius_mm: std::env::var("JOINT_RADIUS")
+                .ok()
+                .map(|r| r.parse().expect("radius")),
+            ..ObjectiveConfig::default()
+        },
     );
     let genomes: Vec<_> = (0..n)
         .map(|i| random_genome(&mut rng::stream(7, 0, i), 6))

@@ -11,6 +11,7 @@
 //! [`mesh`] owns geometry and topology; [`printability`] owns overhang and print poses.
 
 pub mod atomic;
+pub mod connectors;
 pub mod daemon;
 pub mod decompose;
 pub mod input;

@@ -307,6 +307,11 @@ fn build(
         staged,
         request.name,
         &files,
+        &d.connectors
+            .pins
+            .iter()
+            .map(|p| (crate::report::pin_file(p), p.count))
+            .collect::<Vec<_>>(),
         Some(original),
         slicing.slicer,
         slicing.options,

@@ -19,6 +19,7 @@ use cleave::settings::{SearchSettings, limits};
 use serde_json::json;
 
 use super::batch::{self, BatchOptions};
+use super::connector_args::ConnectorArgs;
 use super::flags::{self, Lengths};
 use super::progress::Reporter;
 use super::{PrintArgs, load_solid, print_json};
@@ -59,6 +60,8 @@ pub(crate) struct JobArgs {
     force: bool,
     #[command(flatten)]
     print: PrintArgs,
+    #[command(flatten)]
+    connectors: ConnectorArgs,
 }
 
 impl JobArgs {
@@ -88,6 +91,8 @@ impl JobArgs {
         // The seed policy is fixed: the model's bytes do not take part.
         let mut config = settings.decompose_config(&[]);
         config.objective.pose.mode = self.print.pose_mode();
+        config.connectors = self.connectors.apply(config.connectors);
+        cleave::settings::validate_connectors(&config.connectors)?;
         Ok(config)
     }
 }

@@ -3,6 +3,7 @@
 mod batch;
 mod bench;
 mod check_config;
+mod connector_args;
 mod cut;
 mod decompose;
 mod flags;

@@ -14,6 +14,7 @@ use cleave::slicer::{Original, Sliced, slice_result};
 use glam::DVec3;
 use serde_json::{Value, json};
 
+use super::connector_args::ConnectorArgs;
 use super::decompose::{SAMPLE_NAME, load};
 use super::progress::{Reporter, Ticker};
 use super::{load_solid, print_json};
@@ -50,6 +51,9 @@ pub(crate) struct VerifyArgs {
     /// Print the report as JSON.
     #[arg(long)]
     json: bool,
+    /// For an STL: the connectors (instead of the configuration's `[connectors]`).
+    #[command(flatten)]
+    connectors: ConnectorArgs,
 }
 
 /// A result folder and what verifying it needs.
@@ -57,16 +61,18 @@ struct Target {
     dir: PathBuf,
     model: String,
     pieces: Vec<String>,
+    pins: Vec<(String, usize)>,
     original: cleave::mesh::Mesh,
     pose: PoseOptions,
     build_volume_mm: [f64; 3],
 }
 
 pub(crate) fn run(args: VerifyArgs) -> anyhow::Result<()> {
-    let config = match &args.config {
+    let mut config = match &args.config {
         Some(path) => Config::load(path)?,
         None => Config::default(),
     };
+    config.connectors = args.connectors.apply(config.connectors);
     let mut settings = config.slicer.clone().unwrap_or_default();
     if let Some(program) = &args.slicer {
         settings.executable = program.clone();
@@ -122,6 +128,7 @@ fn slice_existing(
         &target.dir,
         &target.model,
         &target.pieces,
+        &target.pins,
         Some(Original {
             mesh: &target.original,
             pose: &target.pose,
@@ -253,6 +260,7 @@ fn from_result(args: &VerifyArgs, config: &Config) -> anyhow::Result<Target> {
         dir,
         model,
         pieces,
+        pins: record.pin_files(),
         build_volume_mm,
     })
 }

@@ -7,6 +7,7 @@ use std::time::Instant;
 use glam::{DMat4, DVec3};
 use rayon::prelude::*;
 
+use crate::connectors::{ConnectorOptions, Connectors, DrillError};
 use crate::label::{Label, LabelOptions};
 use crate::mesh::{Mesh, Plane};
 use crate::printability::best_pose;
@@ -49,6 +50,8 @@ pub struct DecomposeConfig {
     pub label_pieces: bool,
     /// How numbers are engraved.
     pub label: LabelOptions,
+    /// The connectors drilled into every joint.
+    pub connectors: ConnectorOptions,
 }
 
 impl Default for DecomposeConfig {
@@ -60,6 +63,7 @@ impl Default for DecomposeConfig {
             overhang_tolerance: 0.05,
             label_pieces: true,
             label: LabelOptions::default(),
+            connectors: ConnectorOptions::default(),
         }
     }
 }
@@ -132,6 +136,8 @@ pub struct Decomposition {
     pub chosen_index: usize,
     /// The pieces, cut from the full mesh.
     pub pieces: Vec<Piece>,
+    /// The connectors drilled into them, their pins and every joint.
+    pub connectors: Connectors,
     /// Total overhang of the pieces (full mesh, mm²).
     pub overhang_mm2: f64,
     /// Whether the pieces cut from the full mesh keep every constraint (size, fit).
@@ -161,6 +167,9 @@ pub enum DecomposeError {
         /// Why.
         source: crate::printability::PoseError,
     },
+    /// The connector holes could not be drilled.
+    #[error("{0}")]
+    Drill(#[from] DrillError),
 }
 
 /// The constraint the closest decomposition breaks, when none keeps them all.
@@ -263,6 +272,7 @@ pub fn decompose(
         chosen_index,
         overhang_mm2: cut.pieces.iter().map(|p| p.overhang_mm2).sum(),
         pieces: cut.pieces,
+        connectors: cut.connectors,
         feasible: cut.feasible,
         front,
         evaluations,
@@ -291,6 +301,7 @@ pub fn apply_genome(
         chosen_index: 0,
         overhang_mm2: cut.pieces.iter().map(|p| p.overhang_mm2).sum(),
         pieces: cut.pieces,
+        connectors: cut.connectors,
         feasible: cut.feasible,
         evaluations: 2,
         wall_s: start.elapsed().as_secs_f64(),
@@ -318,6 +329,20 @@ fn choose_on_full(points: Vec<FrontPoint>, tolerance_mm2: f64) -> (Vec<FrontPoin
         })
         .collect();
     (front, chosen)
+}
+
+impl DecomposeConfig {
+    /// The objective the search scores with: the configured one, asking every joint to
+    /// hold a connector when connectors are on.
+    pub fn objective_config(&self) -> ObjectiveConfig {
+        ObjectiveConfig {
+            joint_radius_mm: self
+                .connectors
+                .enabled()
+                .then(|| self.connectors.least_footprint_radius()),
+            ..self.objective
+        }
+    }
 }
 
 impl Decomposition {
@@ -436,6 +461,7 @@ impl Prepared {
 /// The objectives of the search, the polish and the full mesh, and the facts about
 /// the model.
 fn prepare(model: &Mesh, config: &DecomposeConfig) -> Result<Prepared, DecomposeError> {
+    let objective = config.objective_config();
     let frame = frame_of(model);
     let volume = model.signed_volume();
     let fraction = config.fidelity.vertex_fraction(model);
@@ -458,7 +484,7 @@ fn prepare(model: &Mesh, config: &DecomposeConfig) -> Result<Prepared, Decompose
     // piece that just fits in the search may not fit when cut from the full mesh:
     // the search plans with a slightly smaller printer.
     let shrunk = |simplified: bool| {
-        let mut objective = config.objective;
+        let mut objective = objective;
         if simplified {
             objective.pose.build_volume = objective
                 .pose
@@ -477,7 +503,7 @@ fn prepare(model: &Mesh, config: &DecomposeConfig) -> Result<Prepared, Decompose
         polish,
         // A few hundred evaluations at most, each moving every gene: a memo of
         // full-resolution cells would hold memory for no hits.
-        full: Objective::new(model.clone(), frame, volume, config.objective).with_memo(None),
+        full: Objective::new(model.clone(), frame, volume, objective).with_memo(None),
         source,
     })
 }

@@ -3,6 +3,8 @@
 
 use glam::{DMat3, DMat4, DVec3};
 
+use crate::connectors::{Connectors, add_connectors};
+
 use super::{DecomposeConfig, DecomposeError, Piece, SourceFacts, frame_of};
 use crate::label::engrave_label;
 use crate::mesh::{FaceOrigin, Mesh, Plane};
@@ -13,6 +15,7 @@ use crate::search::{CutGenome, Objective, cut_plane};
 pub(super) struct Cut {
     pub(super) cuts: Vec<Plane>,
     pub(super) pieces: Vec<Piece>,
+    pub(super) connectors: Connectors,
     pub(super) feasible: bool,
 }
 
@@ -24,7 +27,7 @@ pub(super) fn realise(
     source: SourceFacts,
 ) -> Result<Cut, DecomposeError> {
     let frame = frame_of(model);
-    let objective = &config.objective;
+    let objective = &config.objective_config();
     let full = Objective::new(model.clone(), frame, source.volume_mm3, *objective).with_memo(None);
     let scored = full.score(genome)?;
     // Cap ids are genome positions; number the effective cuts 0, 1, … for people.
@@ -40,29 +43,57 @@ pub(super) fn realise(
         &scored.pieces.iter().map(|p| &p.mesh).collect::<Vec<_>>(),
         &cut_number,
     );
-    let mut pieces = Vec::with_capacity(scored.pieces.len());
+    let mut meshes = Vec::with_capacity(scored.pieces.len());
+    let mut poses = Vec::with_capacity(scored.pieces.len());
+    let mut volumes = Vec::with_capacity(scored.pieces.len());
     for (i, mut p) in scored.pieces.into_iter().enumerate() {
         // From here on a cap's id is its cut's index in `cuts`.
         p.mesh.map_origins(|o| match o {
             FaceOrigin::Cap(g) => {
                 FaceOrigin::Cap(cut_number.get(g as usize).map_or(u32::MAX, |&c| c as u32))
             }
-            surface => surface,
+            other => other,
         });
         let pose: Pose = match p.pose {
             Some(pose) => pose,
             None => best_pose(&p.mesh, &objective.pose)
                 .map_err(|source| DecomposeError::PiecePose { piece: i, source })?,
         };
-        let (rotation, translation) = place_on_bed(&p.mesh, &pose);
-        let mut placed = p.mesh;
+        meshes.push(p.mesh);
+        poses.push(pose);
+        volumes.push(p.volume_mm3);
+    }
+    // The holes are shaped for the poses; they leave the hull (hence the pose) as it
+    // was, but change the volume and may add a little overhang, so both are recounted.
+    let ups: Vec<DVec3> = poses.iter().map(|p| p.up).collect();
+    let overhang = objective.pose.overhang;
+    let connectors = add_connectors(
+        &mut meshes,
+        &ups,
+        &cuts,
+        &config.connectors,
+        overhang.critical_angle_deg,
+    )?;
+    let mut pieces = Vec::with_capacity(meshes.len());
+    for (i, ((mesh, pose), volume)) in meshes.into_iter().zip(poses).zip(volumes).enumerate() {
+        let drilled = connectors.connectors.iter().any(|c| c.pieces.contains(&i));
+        let (volume_mm3, overhang_mm2) = if drilled {
+            (
+                mesh.signed_volume(),
+                crate::printability::overhang_area(&mesh, pose.up, &overhang),
+            )
+        } else {
+            (volume, pose.overhang_mm2)
+        };
+        let (rotation, translation) = place_on_bed(&mesh, &pose);
+        let mut placed = mesh;
         placed.transform(rotation, translation);
         pieces.push(Piece {
-            rests_on: resting_cut(&placed, objective.pose.overhang.bed_tolerance_mm),
+            rests_on: resting_cut(&placed, overhang.bed_tolerance_mm),
             placed,
             to_model: inverse_rigid(rotation, translation),
-            volume_mm3: p.volume_mm3,
-            overhang_mm2: pose.overhang_mm2,
+            volume_mm3,
+            overhang_mm2,
             up: pose.up,
             mates: mates[i].clone(),
             label: None,
@@ -72,6 +103,7 @@ pub(super) fn realise(
     Ok(Cut {
         cuts,
         pieces,
+        connectors,
         feasible: scored.fitness.is_feasible(),
     })
 }
@@ -99,7 +131,7 @@ fn resting_cut(placed: &Mesh, bed_tolerance_mm: f64) -> Option<usize> {
     let (origin, _) = area.into_iter().max_by(|a, b| a.1.total_cmp(&b.1))?;
     match origin {
         FaceOrigin::Cap(c) => Some(c as usize),
-        FaceOrigin::Surface => None,
+        FaceOrigin::Surface | FaceOrigin::Hole(_) => None,
     }
 }
 

@@ -92,7 +92,7 @@ pub fn engrave_label(
         .iter()
         .filter_map(|o| match o {
             FaceOrigin::Cap(c) => Some(*c),
-            FaceOrigin::Surface => None,
+            FaceOrigin::Surface | FaceOrigin::Hole(_) => None,
         })
         .collect();
     caps.sort_unstable();

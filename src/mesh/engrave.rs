@@ -68,6 +68,62 @@ impl FlatRegion {
         })
     }
 
+    /// The faces of `mesh` that cap cut `cut`, one region per island (faces joined
+    /// through shared edges): each island of a cut is its own joint.
+    pub fn islands_of_cut(mesh: &Mesh, cut: u32) -> Vec<FlatRegion> {
+        let Some(all) = FlatRegion::of_cut(mesh, cut) else {
+            return Vec::new();
+        };
+        // Union-find over the region's faces, joined across each edge both share.
+        let mut parent: Vec<usize> = (0..all.faces.len()).collect();
+        fn root(parent: &mut [usize], mut i: usize) -> usize {
+            while parent[i] != i {
+                parent[i] = parent[parent[i]];
+                i = parent[i];
+            }
+            i
+        }
+        let mut by_edge: std::collections::HashMap<(u32, u32), usize> = Default::default();
+        for (k, &f) in all.faces.iter().enumerate() {
+            let [a, b, c] = mesh.faces()[f];
+            for (x, y) in [(a, b), (b, c), (c, a)] {
+                if let Some(&other) = by_edge.get(&(y, x)) {
+                    let (r1, r2) = (root(&mut parent, k), root(&mut parent, other));
+                    parent[r1.max(r2)] = r1.min(r2);
+                }
+                by_edge.insert((x, y), k);
+            }
+        }
+        let mut islands: Vec<(usize, Vec<usize>)> = Vec::new();
+        for (k, &f) in all.faces.iter().enumerate() {
+            let r = root(&mut parent, k);
+            match islands.iter_mut().find(|(root, _)| *root == r) {
+                Some((_, faces)) => faces.push(f),
+                None => islands.push((r, vec![f])),
+            }
+        }
+        islands
+            .into_iter()
+            .map(|(_, faces)| FlatRegion {
+                point: mesh.triangle(faces[0])[0],
+                faces,
+                normal: all.normal,
+            })
+            .collect()
+    }
+
+    /// The region's boundary in its plane, ready for clearance queries.
+    pub fn outline(&self, mesh: &Mesh) -> Outline {
+        let (u, v) = self.basis();
+        Outline {
+            point: self.point,
+            normal: self.normal,
+            u,
+            v,
+            segments: self.segments(mesh),
+        }
+    }
+
     /// Area of the region (mm²).
     pub fn area(&self, mesh: &Mesh) -> f64 {
         self.faces
@@ -154,6 +210,47 @@ impl FlatRegion {
     }
 }
 
+/// A flat region's boundary as 2D segments in a basis `(u, v)` of its plane.
+#[derive(Clone, Debug)]
+pub struct Outline {
+    /// Origin of the 2D coordinates, on the plane.
+    pub point: DVec3,
+    /// The region's unit outward normal.
+    pub normal: DVec3,
+    /// First basis vector of the plane.
+    pub u: DVec3,
+    /// Second basis vector (`u × v = normal`).
+    pub v: DVec3,
+    /// The boundary edges, holes included.
+    pub segments: Vec<(DVec2, DVec2)>,
+}
+
+impl Outline {
+    /// `p` (on or near the plane) in the plane's coordinates.
+    pub fn to_2d(&self, p: DVec3) -> DVec2 {
+        let d = p - self.point;
+        DVec2::new(d.dot(self.u), d.dot(self.v))
+    }
+
+    /// The point of the plane at 2D coordinates `q`.
+    pub fn to_3d(&self, q: DVec2) -> DVec3 {
+        self.point + self.u * q.x + self.v * q.y
+    }
+
+    /// Distance from `q` to the boundary when `q` is inside the region, else 0.
+    pub fn clearance(&self, q: DVec2) -> f64 {
+        clearance(q, &self.segments)
+    }
+
+    /// The 2D bounding box `(lo, hi)` of the boundary.
+    pub fn bounds(&self) -> (DVec2, DVec2) {
+        self.segments.iter().fold(
+            (DVec2::splat(f64::INFINITY), DVec2::splat(f64::NEG_INFINITY)),
+            |(lo, hi), (a, b)| (lo.min(a.min(*b)), hi.max(a.max(*b))),
+        )
+    }
+}
+
 /// Distance from `p` to the nearest segment if `p` is inside the region (even-odd over
 /// all boundary segments, which handles holes), else 0.
 fn clearance(p: DVec2, segments: &[(DVec2, DVec2)]) -> f64 {
@@ -183,15 +280,7 @@ pub fn engrave(
     backing: f64,
 ) -> Result<Mesh, EngraveError> {
     let n = region.normal;
-    let segments = region.segments(mesh);
-    let (u, v) = region.basis();
-    let to_2d = |p: DVec3| DVec2::new((p - region.point).dot(u), (p - region.point).dot(v));
-    let scale = mesh.aabb().map_or(1.0, |b| b.diagonal().max(1e-9));
-    if outlines
-        .iter()
-        .flatten()
-        .any(|&p| clearance(to_2d(p), &segments) <= 1e-6 * scale)
-    {
+    if leaves_region(mesh, region, outlines.iter().flatten()) {
         return Err(EngraveError::OutsideRegion);
     }
     let in_region: HashSet<usize> = region.faces.iter().copied().collect();
@@ -205,9 +294,48 @@ pub fn engrave(
             available_mm: behind,
         });
     }
+    let recesses: Vec<Recess> = outlines
+        .iter()
+        .map(|outline| Recess {
+            outline: outline.clone(),
+            depth,
+            apex: None,
+        })
+        .collect();
+    sink(mesh, region, &recesses, mesh.origins()[region.faces[0]])
+}
+
+/// One recess sunk into a flat region: a convex outline on the region's plane
+/// (counter-clockwise seen from outside) taken `depth` along the inward normal, and
+/// closed there by a flat floor or by a fan to `apex` (a pointed end deeper still).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Recess {
+    /// The opening, on the plane.
+    pub outline: Vec<DVec3>,
+    /// How deep the walls go (mm).
+    pub depth: f64,
+    /// The tip of a pointed end, or `None` for a flat floor.
+    pub apex: Option<DVec3>,
+}
+
+/// Sinks `recesses` into `region` of `mesh`, their walls and ends tagged `walls`; the
+/// region is triangulated anew with the openings as holes. The caller checks that
+/// there is material around them; each opening must lie inside the region, clear of
+/// its edges and of the other openings.
+pub fn sink(
+    mesh: &Mesh,
+    region: &FlatRegion,
+    recesses: &[Recess],
+    walls: FaceOrigin,
+) -> Result<Mesh, EngraveError> {
+    let n = region.normal;
+    if leaves_region(mesh, region, recesses.iter().flat_map(|r| &r.outline)) {
+        return Err(EngraveError::OutsideRegion);
+    }
+    let in_region: HashSet<usize> = region.faces.iter().copied().collect();
     let cut = mesh.origins()[region.faces[0]];
     let (mut vertices, old_faces, old_origins) = mesh.clone().into_parts();
-    let mut faces = Vec::with_capacity(old_faces.len() + outlines.len() * 24);
+    let mut faces = Vec::with_capacity(old_faces.len() + recesses.len() * 64);
     let mut origins = Vec::with_capacity(faces.capacity());
     for (f, (face, origin)) in old_faces.iter().zip(&old_origins).enumerate() {
         if !in_region.contains(&f) {
@@ -215,27 +343,34 @@ pub fn engrave(
             origins.push(*origin);
         }
     }
-    // The region's own boundary, then each outline as a hole (clockwise seen from
+    // The region's own boundary, then each opening as a hole (clockwise seen from
     // outside) of the new surface.
     let mut open = region.boundary(mesh);
-    let mut rings: Vec<(u32, u32, usize)> = Vec::new();
-    for outline in outlines {
-        let k = outline.len();
+    let mut rings: Vec<(u32, u32, usize, Option<u32>)> = Vec::new();
+    for recess in recesses {
+        let k = recess.outline.len();
         let top = vertices.len() as u32;
-        vertices.extend(outline.iter().copied());
+        vertices.extend(recess.outline.iter().copied());
         let bottom = vertices.len() as u32;
-        vertices.extend(outline.iter().map(|&p| p - n * depth));
-        rings.push((top, bottom, k));
+        vertices.extend(recess.outline.iter().map(|&p| p - n * recess.depth));
+        let apex = recess.apex.map(|a| {
+            vertices.push(a);
+            vertices.len() as u32 - 1
+        });
+        rings.push((top, bottom, k, apex));
         open.extend((0..k as u32).map(|i| (top + (i + 1) % k as u32, top + i)));
     }
     let surface = triangulate_section(&open, n, &|i: u32| vertices[i as usize])
         .map_err(|_| EngraveError::Open)?;
-    let mut push = |f: [u32; 3]| {
+    for f in surface {
         faces.push(f);
         origins.push(cut);
+    }
+    let mut push = |f: [u32; 3]| {
+        faces.push(f);
+        origins.push(walls);
     };
-    surface.into_iter().for_each(&mut push);
-    for (top, bottom, k) in rings {
+    for (top, bottom, k, apex) in rings {
         let k = k as u32;
         for i in 0..k {
             let j = (i + 1) % k;
@@ -244,14 +379,34 @@ pub fn engrave(
             push([top + i, top + j, bottom + j]);
             push([top + i, bottom + j, bottom + i]);
         }
-        // The floor faces out of the part, like the surface it sinks below.
-        for i in 1..k - 1 {
-            push([bottom, bottom + i, bottom + i + 1]);
+        // The end faces out of the part, like the surface it sinks below.
+        match apex {
+            None => {
+                for i in 1..k - 1 {
+                    push([bottom, bottom + i, bottom + i + 1]);
+                }
+            }
+            Some(apex) => {
+                for i in 0..k {
+                    push([apex, bottom + i, bottom + (i + 1) % k]);
+                }
+            }
         }
     }
     let engraved = Mesh::with_origins(vertices, faces, origins).map_err(|_| EngraveError::Open)?;
     check_closed(&engraved).map_err(|_| EngraveError::Open)?;
     Ok(engraved)
+}
+
+/// Whether any of `points` is outside `region` or on its edge (to rounding).
+fn leaves_region<'a>(
+    mesh: &Mesh,
+    region: &FlatRegion,
+    mut points: impl Iterator<Item = &'a DVec3>,
+) -> bool {
+    let outline = region.outline(mesh);
+    let scale = mesh.aabb().map_or(1.0, |b| b.diagonal().max(1e-9));
+    points.any(|&p| outline.clearance(outline.to_2d(p)) <= 1e-6 * scale)
 }
 
 /// How far a ray from `p` along `dir` runs inside the part before it leaves through

@@ -15,6 +15,8 @@ pub enum FaceOrigin {
     Surface,
     /// A face of the cap that closes the section of cut number `.0`.
     Cap(u32),
+    /// A wall or end of a connector hole drilled into the cap of cut number `.0`.
+    Hole(u32),
 }
 
 /// A triangle mesh in f64 with shared vertices.

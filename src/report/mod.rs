@@ -71,6 +71,14 @@ pub fn piece_file(model: &str, i: usize) -> String {
     format!("pieces/{model}-{:02}.stl", i + 1)
 }
 
+/// The relative path of a pin size's STL inside a result folder.
+pub fn pin_file(pin: &crate::connectors::PinSize) -> String {
+    format!("{PINS_DIR}/{}", pin.file_name())
+}
+
+/// The folder of a result the pins go into.
+pub const PINS_DIR: &str = "pins";
+
 /// Writes `out/<model>/` with `pieces/<model>-NN.stl` and `assembly.json`.
 ///
 /// Everything goes into a hidden sibling folder first, which is renamed into place
@@ -114,6 +122,14 @@ pub fn write_files(
     for (i, p) in d.pieces.iter().enumerate() {
         let path = dir.join(piece_file(model, i));
         write_stl(&path, &p.placed).map_err(io(&path))?;
+    }
+    if !d.connectors.pins.is_empty() {
+        let folder = dir.join(PINS_DIR);
+        std::fs::create_dir_all(&folder).map_err(io(&folder))?;
+        for pin in &d.connectors.pins {
+            let path = dir.join(pin_file(pin));
+            write_stl(&path, &pin.mesh()).map_err(io(&path))?;
+        }
     }
     let pictures = render_pictures(
         d,
@@ -201,6 +217,7 @@ pub(crate) mod tests {
                 plate: k + 1,
                 gcode: (*gcode).to_owned(),
                 pieces: vec![k + 1],
+                pins: 0,
                 filament_mm: 1000.0,
                 filament_cm3: 2.4,
                 time_s: Some(60.0),

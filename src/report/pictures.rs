@@ -186,7 +186,16 @@ fn on_bed(piece: &Piece, i: usize, options: &PictureOptions) -> Result<Vec<u8>, 
             if k & 4 == 0 { lo.z } else { hi.z },
         )
     });
-    let colour = |f: usize| if red[f] { OVERHANG } else { piece_colour(i) };
+    // Connector holes in a darker shade of the piece, so they read as holes.
+    let hole = {
+        let [r, g, b] = piece_colour(i);
+        [r / 2, g / 2, b / 2]
+    };
+    let colour = |f: usize| match (red[f], mesh.origins()[f]) {
+        (true, _) => OVERHANG,
+        (false, crate::mesh::FaceOrigin::Hole(_)) => hole,
+        _ => piece_colour(i),
+    };
     let has_overhang = red.iter().any(|&r| r);
     let mut camera = Camera::three_quarter(DVec3::Z, corners.clone(), options.size, 0.1);
     if has_overhang {

@@ -211,10 +211,76 @@ fn steps(r: &Record) -> String {
                 t + "."
             }
         };
+        let pins: Vec<String> = s
+            .pins
+            .iter()
+            .map(|p| {
+                format!(
+                    "{} pin{} of {:.1} mm into piece {}",
+                    p.count,
+                    if p.count == 1 { "" } else { "s" },
+                    p.diameter_mm,
+                    p.into
+                )
+            })
+            .collect();
+        let body = if pins.is_empty() {
+            body
+        } else {
+            format!("Press {}, then: {body}", pins.join(" and "))
+        };
         // The record's own number, so the sheet and the JSON name the same step.
         put!(out, "<li class=\"step\" value=\"{}\">{body}</li>\n", s.step);
     }
-    out.push_str("</ol>\n</section>\n");
+    out.push_str("</ol>\n");
+    out.push_str(&fit(r));
+    out.push_str("</section>\n");
+    out
+}
+
+/// The pins to print, the joints left to glue, and how to change the fit.
+fn fit(r: &Record) -> String {
+    let mut out = String::new();
+    if !r.pins.is_empty() {
+        let list: Vec<String> = r
+            .pins
+            .iter()
+            .map(|p| {
+                format!(
+                    "{} × {:.1} mm × {:.1} mm (<code>{}</code>)",
+                    p.count,
+                    p.diameter_mm,
+                    p.length_mm,
+                    escape(&p.file)
+                )
+            })
+            .collect();
+        put!(out, "<p class=\"pins\">Pins: {}.</p>\n", list.join(", "));
+        let clearance = r.settings.connectors.map_or(0.15, |c| c.clearance_mm);
+        put!(
+            out,
+            "<p class=\"hint\">Pins too tight? Raise <code>clearance_mm</code> in \
+             <code>[connectors]</code> (now {clearance:.2} mm) by 0.05; too loose, lower it.</p>\n"
+        );
+    }
+    let glued: Vec<String> = r
+        .joints
+        .iter()
+        .filter(|j| j.connectors == 0)
+        .map(|j| {
+            format!(
+                "pieces {} and {} along cut {}",
+                j.pieces[0], j.pieces[1], j.cut
+            )
+        })
+        .collect();
+    if !glued.is_empty() {
+        put!(
+            out,
+            "<p class=\"glued\">No room for a pin, glue only: {}.</p>\n",
+            glued.join("; ")
+        );
+    }
     out
 }
 

@@ -119,6 +119,8 @@ pub(crate) struct PieceScore {
     pub volume_mm3: f64,
     /// Its best pose, or `None` if it has none.
     pub pose: Option<Pose>,
+    /// How far its joints fall short of holding a connector.
+    pub joint_shortfall: f64,
 }
 
 /// What a leaf cell contributes to a score.
@@ -475,7 +477,7 @@ fn retagged(meshes: &[Mesh], indexed: &[(usize, bool)]) -> Vec<Mesh> {
                     let depth = (u32::MAX - t) as usize;
                     FaceOrigin::Cap(indexed.get(depth).map_or(t, |&(i, _)| i as u32))
                 }
-                FaceOrigin::Surface => o,
+                FaceOrigin::Surface | FaceOrigin::Hole(_) => o,
             });
             m
         })

@@ -6,6 +6,7 @@ use std::sync::Arc;
 
 use rayon::prelude::*;
 
+use crate::connectors::joint_shortfall;
 use crate::mesh::{Aabb, Mesh, SplitError, snap_tolerance};
 use crate::printability::{Pose, PoseOptions, best_pose};
 
@@ -27,6 +28,9 @@ pub struct ObjectiveConfig {
     pub pose: PoseOptions,
     /// Smallest piece allowed, as a fraction of the model's volume (no crumbs).
     pub min_piece_fraction: f64,
+    /// With connectors: every joint (island of a cut face) must hold a disc of this
+    /// radius (mm), the least connector's footprint; `None` when pieces are glued.
+    pub joint_radius_mm: Option<f64>,
 }
 
 impl Default for ObjectiveConfig {
@@ -34,6 +38,7 @@ impl Default for ObjectiveConfig {
         ObjectiveConfig {
             pose: PoseOptions::default(),
             min_piece_fraction: 0.02,
+            joint_radius_mm: None,
         }
     }
 }
@@ -47,6 +52,9 @@ pub struct ScoredPiece {
     pub volume_mm3: f64,
     /// Its chosen pose, or `None` if it has none (a flat sliver).
     pub pose: Option<Pose>,
+    /// How far its joints fall short of holding a connector (0 when they all can, or
+    /// when connectors are off).
+    pub joint_shortfall: f64,
 }
 
 /// A decomposition with everything the score was made of.
@@ -144,8 +152,13 @@ impl Objective {
                 let pieces = pieces
                     .into_iter()
                     .map(|mesh| {
-                        let PieceScore { volume_mm3, pose } = self.piece_score(&mesh);
+                        let PieceScore {
+                            volume_mm3,
+                            pose,
+                            joint_shortfall,
+                        } = self.piece_score(&mesh);
                         ScoredPiece {
+                            joint_shortfall,
                             mesh,
                             volume_mm3,
                             pose,
@@ -164,17 +177,29 @@ impl Objective {
                     .iter()
                     .zip(meshes.unwrap_or_default())
                     .flat_map(|(leaf, meshes)| leaf.pieces.iter().cloned().zip(meshes))
-                    .map(|(PieceScore { volume_mm3, pose }, mesh)| ScoredPiece {
-                        mesh,
-                        volume_mm3,
-                        pose,
-                    })
+                    .map(
+                        |(
+                            PieceScore {
+                                volume_mm3,
+                                pose,
+                                joint_shortfall,
+                            },
+                            mesh,
+                        )| ScoredPiece {
+                            joint_shortfall,
+                            mesh,
+                            volume_mm3,
+                            pose,
+                        },
+                    )
                     .collect();
                 (pieces, effective)
             }
         };
         let fitness = self.fitness(
-            pieces.iter().map(|p| (p.volume_mm3, p.pose.as_ref())),
+            pieces
+                .iter()
+                .map(|p| (p.volume_mm3, p.pose.as_ref(), p.joint_shortfall)),
             &effective,
         );
         Ok(Scored {
@@ -197,7 +222,7 @@ impl Objective {
         let pieces = leaves
             .iter()
             .flat_map(|leaf| &leaf.pieces)
-            .map(|p| (p.volume_mm3, p.pose.as_ref()));
+            .map(|p| (p.volume_mm3, p.pose.as_ref(), p.joint_shortfall));
         Ok(self.fitness(pieces, &effective))
     }
 
@@ -219,6 +244,10 @@ impl Objective {
         PieceScore {
             volume_mm3: mesh.signed_volume(),
             pose: best_pose(mesh, &self.config.pose).ok(),
+            joint_shortfall: self
+                .config
+                .joint_radius_mm
+                .map_or(0.0, |r| joint_shortfall(mesh, r)),
         }
     }
 
@@ -226,12 +255,15 @@ impl Objective {
     /// evaluating add the same numbers in the same order, so they agree bit for bit.
     fn fitness<'a>(
         &self,
-        pieces: impl Iterator<Item = (f64, Option<&'a Pose>)>,
+        pieces: impl Iterator<Item = (f64, Option<&'a Pose>, f64)>,
         effective: &[bool],
     ) -> Fitness {
         let mut overhang = 0.0;
         let mut violation = 0.0;
-        for (volume_mm3, pose) in pieces {
+        for (volume_mm3, pose, joint_shortfall) in pieces {
+            // A joint with no room for a connector is like a crumb: allowed only when
+            // nothing better exists.
+            violation += joint_shortfall;
             if volume_mm3 < self.min_piece_mm3 {
                 // In (0, 1] per piece: how much of the minimum is missing.
                 violation += (self.min_piece_mm3 - volume_mm3.max(0.0)) / self.min_piece_mm3;

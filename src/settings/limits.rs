@@ -214,6 +214,19 @@ pub const BUILD_VOLUME_MM: Span = Span::above(0.0, 10_000.0).of(" mm");
 /// the uncut model always wins already.
 pub const OVERHANG_TOLERANCE: Span = Span::closed(0.0, 1.0);
 
+/// Pin diameter (mm): below 2 mm a printed pin breaks as it goes in; a 30 mm pin is a
+/// shaft, not a dowel.
+pub const CONNECTOR_DIAMETER_MM: Span = Span::closed(2.0, 30.0).of(" mm");
+/// Radial clearance of a hole (mm): 0 is a press fit, 2 mm rattles on any printer.
+pub const CONNECTOR_CLEARANCE_MM: Span = Span::closed(0.0, 2.0).of(" mm");
+/// Depth clearance over both holes (mm).
+pub const CONNECTOR_DEPTH_CLEARANCE_MM: Span = Span::closed(0.0, 10.0).of(" mm");
+/// Wall kept around a hole (mm): below two perimeters of a fine nozzle it is no wall;
+/// above 20 mm no joint holds a pin.
+pub const CONNECTOR_MIN_WALL_MM: Span = Span::closed(0.2, 20.0).of(" mm");
+/// Connectors in one joint: at least one, and 64 is more than any face holds.
+pub const CONNECTOR_MAX_PER_JOINT: Count = Count::new(1, 64);
+
 /// Serial baud rate: from the slowest rate in use to the fastest Linux sets.
 pub const BAUD: Count = Count::new(300, 4_000_000);
 /// Commands in flight at once: firmware queues hold a few dozen at most.

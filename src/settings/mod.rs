@@ -27,6 +27,7 @@ pub use schema::{
     PrinterSettings, SearchSettings, SeedPolicy, SlicerSettings,
 };
 pub use toml_errors::{ConfigError, Location};
+pub use validate::validate_connectors;
 
 impl Config {
     /// Reads, parses and validates a configuration file.

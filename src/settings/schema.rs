@@ -7,6 +7,7 @@ use std::time::Duration;
 use glam::DVec3;
 use serde::{Deserialize, Serialize};
 
+use crate::connectors::ConnectorOptions;
 use crate::decompose::{DEFAULT_SEARCH_TRIANGLES, DecomposeConfig, Fidelity};
 use crate::printability::{OverhangOptions, PoseOptions};
 use crate::search::{Method, ObjectiveConfig, SearchConfig};
@@ -37,6 +38,8 @@ pub struct Config {
     pub max_input_mb: u64,
     /// How each model is decomposed.
     pub search: SearchSettings,
+    /// The connectors drilled into every joint (`[connectors]`).
+    pub connectors: ConnectorOptions,
     /// What is logged, and how.
     pub log: LogSettings,
     /// The printer `.gcode` files dropped into the inbox are streamed to (`[printer]`);
@@ -174,6 +177,7 @@ impl Default for Config {
             rescan_seconds: 30.0,
             max_input_mb: crate::input::DEFAULT_MAX_INPUT_BYTES >> 20,
             search: SearchSettings::default(),
+            connectors: ConnectorOptions::default(),
             log: LogSettings::default(),
             printer: None,
             slicer: None,
@@ -274,6 +278,8 @@ impl SearchSettings {
                     ..defaults.objective.pose
                 },
                 min_piece_fraction: s.min_piece_fraction,
+                // Follows `[connectors]`: set where the decomposition starts.
+                joint_radius_mm: None,
             },
             fidelity: match s.simplify {
                 Some(r) => Fidelity::Ratio(r),
@@ -282,6 +288,8 @@ impl SearchSettings {
             overhang_tolerance: s.overhang_tolerance,
             label_pieces: s.label_pieces,
             label: defaults.label,
+            // `[connectors]` is its own table: `Config::decompose_config` sets them.
+            connectors: defaults.connectors,
         }
     }
 
@@ -361,7 +369,10 @@ pub enum LogFormat {
 impl Config {
     /// The settings of the job on a model file with these bytes.
     pub fn decompose_config(&self, input_bytes: &[u8]) -> DecomposeConfig {
-        self.search.decompose_config(input_bytes)
+        DecomposeConfig {
+            connectors: self.connectors,
+            ..self.search.decompose_config(input_bytes)
+        }
     }
 
     /// How long a file must stay unchanged before it is taken.

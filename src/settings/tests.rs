@@ -630,6 +630,13 @@ fn decompose_config_maps_every_key() {
         build_volume_mm = [180, 180, 100]
         overhang_tolerance = 0.2
         label_pieces = false
+        [connectors]
+        kind = \"none\"
+        diameter_mm = 6
+        clearance_mm = 0.2
+        depth_clearance_mm = 0.5
+        min_wall_mm = 2
+        max_per_joint = 3
     ";
     let c = parse(text).unwrap();
     let defaults = DecomposeConfig::default();
@@ -652,13 +659,39 @@ fn decompose_config_maps_every_key() {
                 ..defaults.objective.pose
             },
             min_piece_fraction: 0.1,
+            joint_radius_mm: None,
         },
         fidelity: crate::decompose::Fidelity::Ratio(0.5),
         overhang_tolerance: 0.2,
         label_pieces: false,
         label: defaults.label,
+        connectors: crate::connectors::ConnectorOptions {
+            kind: crate::connectors::ConnectorKind::None,
+            diameter_mm: Some(6.0),
+            clearance_mm: 0.2,
+            depth_clearance_mm: 0.5,
+            min_wall_mm: 2.0,
+            max_per_joint: 3,
+        },
     };
     assert_eq!(c.decompose_config(b"model"), expected);
+    // Every key of [connectors] too.
+    let all = toml::Table::try_from(crate::connectors::ConnectorOptions {
+        diameter_mm: Some(1.0),
+        ..Default::default()
+    })
+    .unwrap();
+    for (key, default) in &all {
+        let given = text.parse::<toml::Table>().unwrap()["connectors"]
+            .get(key)
+            .cloned();
+        assert!(given.is_some(), "the test does not set connectors.{key}");
+        assert_ne!(
+            given.as_ref(),
+            Some(default),
+            "connectors.{key} is set to its default"
+        );
+    }
     // Every key of [search] was set away from its default above.
     let set: toml::Table = text.parse().unwrap();
     let all = toml::Table::try_from(SearchSettings::default()).unwrap();

@@ -6,6 +6,7 @@ use std::fmt;
 use super::limits::{self, Count, OutOfRange, Span};
 use super::schema::{Config, PrinterSettings, SearchSettings, SlicerSettings};
 use super::toml_errors::ConfigError;
+use crate::connectors::ConnectorOptions;
 
 impl Config {
     /// Checks that every value is in its key's range.
@@ -31,6 +32,7 @@ impl Config {
         )?;
         count("max_input_mb", &limits::MAX_INPUT_MB, self.max_input_mb)?;
         self.search.validate()?;
+        validate_connectors(&self.connectors)?;
         if let Some(p) = &self.printer {
             p.validate()?;
             require(
@@ -45,6 +47,33 @@ impl Config {
         }
         Ok(())
     }
+}
+
+/// Checks `[connectors]` (keys as in the table).
+pub fn validate_connectors(c: &ConnectorOptions) -> Result<(), ConfigError> {
+    if let Some(d) = c.diameter_mm {
+        span("connectors.diameter_mm", &limits::CONNECTOR_DIAMETER_MM, d)?;
+    }
+    span(
+        "connectors.clearance_mm",
+        &limits::CONNECTOR_CLEARANCE_MM,
+        c.clearance_mm,
+    )?;
+    span(
+        "connectors.depth_clearance_mm",
+        &limits::CONNECTOR_DEPTH_CLEARANCE_MM,
+        c.depth_clearance_mm,
+    )?;
+    span(
+        "connectors.min_wall_mm",
+        &limits::CONNECTOR_MIN_WALL_MM,
+        c.min_wall_mm,
+    )?;
+    count(
+        "connectors.max_per_joint",
+        &limits::CONNECTOR_MAX_PER_JOINT,
+        c.max_per_joint,
+    )
 }
 
 impl SearchSettings {

@@ -66,6 +66,8 @@ pub struct PlateGcode {
     pub file: String,
     /// The pieces on it (indices from 0).
     pub pieces: Vec<usize>,
+    /// Connector pins printed on it besides the pieces.
+    pub pins: usize,
     /// What it prints.
     pub stats: GcodeStats,
 }
@@ -219,13 +221,15 @@ fn io(path: &Path) -> impl FnOnce(std::io::Error) -> SlicingError + '_ {
 }
 
 /// Slices the pieces of the result in `dir` (`pieces`: their STL files relative to it,
-/// in order) into `dir/gcode/`, with plates and the original as `options` ask.
+/// in order) into `dir/gcode/`, with plates and the original as `options` ask; the
+/// connector pins (`pins`: STL file of one pin, and how many) go onto the plates.
 ///
 /// The slices run side by side, one per core: PrusaSlicer keeps about one core busy.
 pub fn slice_result(
     dir: &Path,
     model: &str,
     pieces: &[String],
+    pins: &[(String, usize)],
     original: Option<Original<'_>>,
     slicer: &Slicer,
     options: &SlicingOptions,
@@ -237,10 +241,11 @@ pub fn slice_result(
     let tmp = crate::atomic::temporary_beside(&target, "partial");
     let scratch = tmp.join(".scratch");
     std::fs::create_dir_all(&scratch).map_err(io(&scratch))?;
-    let outcome = plan(dir, &tmp, model, pieces, original, slicer, options).and_then(|plan| {
-        let stats = run_tasks(&plan.tasks, slicer)?;
-        assemble(plan, stats, version, slicer, &tmp, start)
-    });
+    let outcome =
+        plan(dir, &tmp, model, (pieces, pins), original, slicer, options).and_then(|plan| {
+            let stats = run_tasks(&plan.tasks, slicer)?;
+            assemble(plan, stats, version, slicer, &tmp, start)
+        });
     let _ = std::fs::remove_dir_all(&scratch);
     let outcome = outcome.and_then(|sliced| {
         crate::atomic::replace_dir(&tmp, &target).map_err(io(&target))?;
@@ -258,7 +263,7 @@ enum What {
     /// Piece `i` (from 0), with or without support.
     Piece(usize, bool),
     /// Plate `k` (from 0) with these pieces.
-    Plate(usize, Vec<usize>),
+    Plate(usize, Vec<usize>, usize),
     /// The uncut model in its best pose, or as given.
     Original { as_given: bool },
 }
@@ -289,7 +294,7 @@ fn plan(
     dir: &Path,
     tmp: &Path,
     model: &str,
-    pieces: &[String],
+    (pieces, pins): (&[String], &[(String, usize)]),
     original: Option<Original<'_>>,
     slicer: &Slicer,
     options: &SlicingOptions,
@@ -319,17 +324,25 @@ fn plan(
     let mut single_plates = Vec::new();
     let mut plate_count = 0;
     if options.plates && !pieces.is_empty() {
-        let meshes = pieces
+        let mut meshes = pieces
             .iter()
             .map(|f| read_stl(&dir.join(f)).map(|s| s.mesh))
             .collect::<Result<Vec<Mesh>, _>>()?;
+        for (file, count) in pins {
+            let pin = read_stl(&dir.join(file))?.mesh;
+            meshes.extend(std::iter::repeat_n(pin, *count));
+        }
         let refs: Vec<&Mesh> = meshes.iter().collect();
         let plates = arrange(&refs, slicer.bed(), options.plate_gap_mm);
         plate_count = plates.len();
         for (k, plate) in plates.iter().enumerate() {
-            let on: Vec<usize> = plate.placements.iter().map(|p| p.piece).collect();
-            if let [only] = on[..] {
-                single_plates.push((k, only));
+            let (on, pins_on): (Vec<usize>, Vec<usize>) = plate
+                .placements
+                .iter()
+                .map(|p| p.piece)
+                .partition(|&i| i < pieces.len());
+            if let ([only], []) = (&on[..], &pins_on[..]) {
+                single_plates.push((k, *only));
                 continue;
             }
             let stl = scratch.join(format!("{model}-plate-{}.stl", k + 1));
@@ -339,7 +352,7 @@ fn plan(
             })?;
             write_stl(&stl, &merged).map_err(io(&stl))?;
             tasks.push(Task {
-                what: What::Plate(k, on),
+                what: What::Plate(k, on, pins_on.len()),
                 input: stl,
                 output: tmp.join(plate_name(model, k)),
                 support: false,
@@ -431,7 +444,7 @@ fn failure(task: &Task, source: SliceError) -> SlicingError {
             file: task.file.clone(),
             source,
         },
-        What::Plate(k, on) => SlicingError::Plate {
+        What::Plate(k, on, _) => SlicingError::Plate {
             plate: k + 1,
             pieces: on
                 .iter()
@@ -461,10 +474,11 @@ fn assemble(
         match task.what {
             What::Piece(i, false) => without[i] = Some(s),
             What::Piece(i, true) => with[i] = Some(s),
-            What::Plate(k, on) => {
+            What::Plate(k, on, pins) => {
                 plates[k] = Some(PlateGcode {
                     file: format!("{GCODE_DIR}/{}", plate_name(&plan.model, k)),
                     pieces: on,
+                    pins,
                     stats: s,
                 })
             }
@@ -482,6 +496,7 @@ fn assemble(
         plates[k] = Some(PlateGcode {
             file: format!("{GCODE_DIR}/{}", plate_name(&plan.model, k)),
             pieces: vec![only],
+            pins: 0,
             stats: without[only].clone().unwrap_or_default(),
         });
     }

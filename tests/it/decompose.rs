@@ -114,6 +114,10 @@ fn pieces_reassemble_into_the_model_by_their_transforms() {
             "16",
             "--seed",
             "5",
+            // Without holes the pieces' volumes add up to the model's; the holes and
+            // their pins are checked against the model in `connectors`.
+            "--connectors",
+            "none",
             "--out",
         ])
         .arg(dir.path())
@@ -228,8 +232,11 @@ fn a_model_larger_than_the_printer_comes_out_in_pieces_that_fit() {
             "piece of {s} does not fit"
         );
     }
+    // The connectors' holes take a little of the volume, never more.
     let total: f64 = d.pieces.iter().map(|p| p.volume_mm3).sum();
-    assert!(((total - scaled.signed_volume()) / scaled.signed_volume()).abs() < 0.005);
+    let share = 1.0 - total / scaled.signed_volume();
+    assert!((0.0..0.01).contains(&share), "{share}");
+    assert!(!d.connectors.connectors.is_empty());
 }
 
 #[test]

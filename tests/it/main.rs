@@ -11,6 +11,8 @@ mod browser;
 mod cli;
 /// `cleave check-config`: the example configuration, broken files.
 mod config;
+/// Connectors on real meshes: holes, pins, walls, overhang.
+mod connectors;
 /// The daemon on real folders: dropping, slow writers, broken files, kills, many files.
 mod daemon;
 /// Every job ends in one place: crash points, a second daemon, long names, full disks,

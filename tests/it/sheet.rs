@@ -250,12 +250,27 @@ fn the_sample_record_keeps_the_keys_it_had_before_it_had_a_version() {
     let written = record(&result);
     assert_eq!(written["format"], "cleave-assembly");
     assert_eq!(written["version"], 1);
-    let added = [".format", ".version", ".pareto[].search_overhang_mm2"];
+    // Added since: the keys themselves and everything under them.
+    let added = [
+        ".format",
+        ".version",
+        ".pareto[].search_overhang_mm2",
+        ".settings.connectors",
+        ".steps[].pins",
+        ".connectors",
+        ".pins",
+        ".joints",
+        ".slicing.plates[].pins",
+    ];
+    let is_added = |k: &str| {
+        added.iter().any(|a| {
+            k == *a
+                || k.strip_prefix(a)
+                    .is_some_and(|rest| rest.starts_with(['.', '[']))
+        })
+    };
     let same = |old: Value, new: &Value| {
-        let new: Vec<String> = shape(new)
-            .into_iter()
-            .filter(|k| !added.contains(&k.as_str()))
-            .collect();
+        let new: Vec<String> = shape(new).into_iter().filter(|k| !is_added(k)).collect();
         assert_eq!(shape(&old), new);
     };
     same(fixture("assembly-v0.json"), &written);

@@ -5,14 +5,15 @@ use std::path::Path;
 use glam::DVec3;
 
 use super::{
-    CutRecord, Join, LabelRecord, OriginalRecord, ParetoPoint, PicturesRecord, PieceGcodeRecord,
-    PieceRecord, PlateGcodeRecord, Record, RestsOn, SettingsRecord, SlicedRecord, Slicing,
-    SourceOverhang, SourceRecord, StepRecord, SupportRecord,
+    ConnectorRecord, CutRecord, Join, JointRecord, LabelRecord, OriginalRecord, ParetoPoint,
+    PicturesRecord, PieceGcodeRecord, PieceRecord, PinRecord, PlateGcodeRecord, Record, RestsOn,
+    SettingsRecord, SlicedRecord, Slicing, SourceOverhang, SourceRecord, StepPins, StepRecord,
+    SupportRecord,
 };
 use crate::decompose::{DecomposeConfig, Decomposition, Fidelity, Piece};
 use crate::report::{
     EXPLODED_PICTURE, MODEL_PICTURE, assembly_steps, colour_hex, piece_colour, piece_file,
-    piece_picture,
+    piece_picture, pin_file,
 };
 use crate::slicer::GcodeStats;
 use crate::slicer::Sliced;
@@ -62,6 +63,7 @@ impl Record {
             .map(|(k, s)| StepRecord {
                 step: k + 1,
                 piece: s.piece + 1,
+                pins: step_pins(d, s.piece, &s.joins),
                 joins: joins(&s.joins),
             })
             .collect();
@@ -123,6 +125,7 @@ impl Record {
                 build_volume_mm: config.objective.pose.build_volume.map(|b| vec3(b, 6)),
                 overhang_tolerance: config.overhang_tolerance,
                 label_pieces: config.label_pieces,
+                connectors: Some(config.connectors),
             },
             evaluations: d.evaluations,
             wall_s: r(d.wall_s, 3),
@@ -142,6 +145,29 @@ impl Record {
                 .collect(),
             steps,
             pareto,
+            connectors: connectors(d),
+            pins: d
+                .connectors
+                .pins
+                .iter()
+                .map(|p| PinRecord {
+                    file: pin_file(p),
+                    count: p.count,
+                    diameter_mm: r(p.diameter_mm, 3),
+                    length_mm: r(p.length_mm, 3),
+                })
+                .collect(),
+            joints: d
+                .connectors
+                .joints
+                .iter()
+                .map(|j| JointRecord {
+                    cut: j.cut + 1,
+                    pieces: j.pieces.map(|i| i + 1),
+                    area_mm2: r(j.area_mm2, 2),
+                    connectors: j.connectors,
+                })
+                .collect(),
             pictures: PicturesRecord {
                 model: MODEL_PICTURE.to_owned(),
                 exploded: EXPLODED_PICTURE.to_owned(),
@@ -152,6 +178,64 @@ impl Record {
             slicing: None,
         }
     }
+}
+
+/// The connectors of `d`, numbered from 1.
+fn connectors(d: &Decomposition) -> Vec<ConnectorRecord> {
+    d.connectors
+        .connectors
+        .iter()
+        .enumerate()
+        .map(|(k, c)| ConnectorRecord {
+            id: k + 1,
+            cut: c.cut + 1,
+            pieces: c.pieces.map(|i| i + 1),
+            position: vec3(c.position, 6),
+            axis: vec3(c.axis, 12),
+            diameter_mm: r(c.diameter_mm, 3),
+            depth_mm: c.depth_mm.map(|x| r(x, 3)),
+            clearance_mm: r(c.clearance_mm, 3),
+            pin: d
+                .connectors
+                .pins
+                .get(c.pin)
+                .map(pin_file)
+                .unwrap_or_default(),
+        })
+        .collect()
+}
+
+/// The pins to press into the pieces already in place before `piece` joins them
+/// across `joins` (0-based), grouped by piece, cut and size.
+fn step_pins(d: &Decomposition, piece: usize, joins: &[(usize, usize)]) -> Vec<StepPins> {
+    let mut out: Vec<StepPins> = Vec::new();
+    for &(other, cut) in joins {
+        for c in &d.connectors.connectors {
+            if c.cut != cut || !(c.pieces == [piece, other] || c.pieces == [other, piece]) {
+                continue;
+            }
+            let pin = d
+                .connectors
+                .pins
+                .get(c.pin)
+                .map(pin_file)
+                .unwrap_or_default();
+            match out
+                .iter_mut()
+                .find(|s| s.into == other + 1 && s.cut == cut + 1 && s.pin == pin)
+            {
+                Some(s) => s.count += 1,
+                None => out.push(StepPins {
+                    count: 1,
+                    diameter_mm: r(c.diameter_mm, 3),
+                    pin,
+                    into: other + 1,
+                    cut: cut + 1,
+                }),
+            }
+        }
+    }
+    out
 }
 
 /// Piece `i` (0-based) of `model`.
@@ -238,6 +322,7 @@ impl From<&Sliced> for Slicing {
                     plate: k + 1,
                     gcode: p.file.clone(),
                     pieces: p.pieces.iter().map(|i| i + 1).collect(),
+                    pins: p.pins,
                     filament_mm,
                     filament_cm3,
                     time_s,

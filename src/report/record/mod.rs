@@ -88,6 +88,15 @@ pub struct Record {
     pub steps: Vec<StepRecord>,
     /// The Pareto front the search kept, the chosen solution marked.
     pub pareto: Vec<ParetoPoint>,
+    /// The connectors drilled into the joints (none in records from before them).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub connectors: Vec<ConnectorRecord>,
+    /// The pins they take, one file per size.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub pins: Vec<PinRecord>,
+    /// Every joint, with how many connectors it holds (0: glue only).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub joints: Vec<JointRecord>,
     /// The pictures of the whole model, relative to the result folder.
     pub pictures: PicturesRecord,
     /// Total overhang of the pieces (mm²).
@@ -157,6 +166,9 @@ pub struct SettingsRecord {
     pub overhang_tolerance: f64,
     /// Whether pieces get their number engraved.
     pub label_pieces: bool,
+    /// The connector settings (absent in records from before connectors).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub connectors: Option<crate::connectors::ConnectorOptions>,
 }
 
 /// One cut plane, in the model's frame.
@@ -277,6 +289,73 @@ pub struct StepRecord {
     pub piece: usize,
     /// The pieces already in place it is glued to; empty for the first.
     pub joins: Vec<Join>,
+    /// The pins pressed into the pieces in place before this one joins them.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub pins: Vec<StepPins>,
+}
+
+/// Pins of one size pressed into one piece at an assembly step.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct StepPins {
+    /// How many.
+    pub count: usize,
+    /// Their diameter (mm).
+    pub diameter_mm: f64,
+    /// Their file (relative to the result folder).
+    pub pin: String,
+    /// The piece (already in place) they go into first.
+    pub into: usize,
+    /// The cut they cross.
+    pub cut: usize,
+}
+
+/// One connector: a pin in matching holes of two pieces.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ConnectorRecord {
+    /// Its number (from 1).
+    pub id: usize,
+    /// The cut it crosses (from 1).
+    pub cut: usize,
+    /// The two pieces (from 1): `a` on the cut's negative side, then `b`.
+    pub pieces: [usize; 2],
+    /// Centre of the holes' openings on the cut plane, in the model's frame (mm).
+    pub position: [f64; 3],
+    /// Unit axis from `a` into `b`.
+    pub axis: [f64; 3],
+    /// Pin diameter (mm).
+    pub diameter_mm: f64,
+    /// How far the pin goes into `a` and into `b` (mm).
+    pub depth_mm: [f64; 2],
+    /// Radial clearance of the holes (mm).
+    pub clearance_mm: f64,
+    /// The pin's file (relative to the result folder).
+    pub pin: String,
+}
+
+/// One size of pin.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct PinRecord {
+    /// Its STL (one pin), relative to the result folder.
+    pub file: String,
+    /// How many to print.
+    pub count: usize,
+    /// Diameter across the corners (mm).
+    pub diameter_mm: f64,
+    /// Length (mm).
+    pub length_mm: f64,
+}
+
+/// One joint between two pieces.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct JointRecord {
+    /// The cut (from 1).
+    pub cut: usize,
+    /// The pieces (from 1), as in [`ConnectorRecord::pieces`].
+    pub pieces: [usize; 2],
+    /// Area of the shared face (mm²).
+    pub area_mm2: f64,
+    /// Connectors in it; 0 when it can only be glued.
+    pub connectors: usize,
 }
 
 /// One solution of the Pareto front.
@@ -365,6 +444,9 @@ pub struct PlateGcodeRecord {
     pub gcode: String,
     /// The pieces on it (from 1).
     pub pieces: Vec<usize>,
+    /// Connector pins printed on it besides the pieces.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub pins: usize,
     /// Filament (mm).
     pub filament_mm: f64,
     /// Filament (cm³).
@@ -407,6 +489,10 @@ pub struct SupportRecord {
     pub time_before_s: f64,
     /// Sum of the pieces' estimates (s).
     pub time_after_s: f64,
+}
+
+fn is_zero(n: &usize) -> bool {
+    *n == 0
 }
 
 /// What says which document and version a file is; both absent before version 1.
@@ -498,6 +584,14 @@ impl Record {
         } else {
             s.plates.iter().map(|p| p.gcode.as_str()).collect()
         }
+    }
+
+    /// The pins' STL files, relative to the result folder, with how many of each.
+    pub fn pin_files(&self) -> Vec<(String, usize)> {
+        self.pins
+            .iter()
+            .map(|p| (p.file.clone(), p.count))
+            .collect()
     }
 
     /// The pieces' STL files, relative to the result folder, in order.

@@ -201,6 +201,45 @@ fn every_key_the_readme_documents_is_written() {
     for p in &mut record.pareto {
         p.search_overhang_mm2 = Some(p.overhang_mm2);
     }
+    // Written before connectors: a record written now has them.
+    record.settings.connectors = Some(crate::connectors::ConnectorOptions {
+        diameter_mm: Some(5.0),
+        ..Default::default()
+    });
+    let pin = "pins/pin-5.0x15.0mm-x1.stl".to_owned();
+    record.connectors = vec![super::ConnectorRecord {
+        id: 1,
+        cut: 1,
+        pieces: [1, 2],
+        position: [0.0; 3],
+        axis: [0.0, 0.0, 1.0],
+        diameter_mm: 5.0,
+        depth_mm: [7.5, 7.5],
+        clearance_mm: 0.15,
+        pin: pin.clone(),
+    }];
+    record.pins = vec![super::PinRecord {
+        file: pin.clone(),
+        count: 1,
+        diameter_mm: 5.0,
+        length_mm: 15.0,
+    }];
+    record.joints = vec![super::JointRecord {
+        cut: 1,
+        pieces: [1, 2],
+        area_mm2: 400.0,
+        connectors: 1,
+    }];
+    record.steps[1].pins = vec![super::StepPins {
+        count: 1,
+        diameter_mm: 5.0,
+        pin,
+        into: 1,
+        cut: 1,
+    }];
+    if let Some(Slicing::Ok(s)) = &mut record.slicing {
+        s.plates[0].pins = 1;
+    }
     let sliced = value(&record.to_json());
     let keys = expand(readme_block("<!-- record keys -->"));
     assert!(keys.len() > 80, "{} keys", keys.len());
@@ -249,6 +288,7 @@ fn slicing_figures_are_numbered_from_1_and_rounded_as_before() {
         plates: vec![PlateGcode {
             file: "gcode/m-plate-1.gcode".into(),
             pieces: vec![0, 1],
+            pins: 0,
             stats: stats(3234.5678, 0.0, Some(7300.6)),
         }],
         original: Some(stats(9876.54321, 3456.789, Some(29927.4))),
