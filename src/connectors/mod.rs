@@ -183,6 +183,13 @@ pub struct DrillError {
     pub source: EngraveError,
 }
 
+/// Distance from `p` to the segment `a`–`b`.
+fn segment_distance(p: DVec3, a: DVec3, b: DVec3) -> f64 {
+    let ab = b - a;
+    let t = ((p - a).dot(ab) / ab.length_squared().max(f64::MIN_POSITIVE)).clamp(0.0, 1.0);
+    p.distance(a + ab * t)
+}
+
 /// Places connectors in every joint of `pieces` (closed meshes in the model's frame,
 /// their cap faces tagged by cut index into `cuts`) and drills their holes; `ups` are
 /// the pieces' build directions, `critical_deg` the overhang rule's angle.

@@ -7,7 +7,9 @@ use parry3d_f64::query::{PointQuery, Ray, RayCast};
 use parry3d_f64::shape::TriMesh;
 
 use super::hole::{Hole, hole};
-use super::{AUTO_DIAMETER_MM, Connector, ConnectorOptions, Connectors, Joint, PinSize};
+use super::{
+    AUTO_DIAMETER_MM, Connector, ConnectorOptions, Connectors, Joint, PinSize, segment_distance,
+};
 use crate::mesh::{FaceOrigin, FlatRegion, Mesh, Outline, Plane};
 
 /// Grid points laid over an island to find room for connectors: enough that the
@@ -51,11 +53,9 @@ struct Capsule {
 }
 
 impl Capsule {
+    /// How far `p` is outside the capsule (negative inside).
     fn distance(&self, p: DVec3) -> f64 {
-        let ab = self.to - self.from;
-        let t =
-            ((p - self.from).dot(ab) / ab.length_squared().max(f64::MIN_POSITIVE)).clamp(0.0, 1.0);
-        p.distance(self.from + ab * t) - self.radius
+        segment_distance(p, self.from, self.to) - self.radius
     }
 }
 
@@ -66,6 +66,7 @@ struct Island {
     area_mm2: f64,
 }
 
+/// What placing the connectors of one decomposition needs, and what it has placed.
 struct Planner<'a> {
     pieces: &'a [Mesh],
     ups: &'a [DVec3],
@@ -77,6 +78,7 @@ struct Planner<'a> {
     drilled: Vec<Vec<Capsule>>,
 }
 
+/// Plans the connectors of every joint of `pieces` (see [`super::add_connectors`]).
 pub(super) fn plan(
     pieces: &[Mesh],
     ups: &[DVec3],
@@ -292,13 +294,30 @@ impl Planner<'_> {
             let (at, _) = spots.remove(pick);
             let in_a = self.deepest(pieces[0], cut, at, -normal, diameter);
             let in_b = self.deepest(pieces[1], cut, at, normal, diameter);
+            tracing::debug!(
+                cut,
+                ?pieces,
+                diameter,
+                %at,
+                depth_a = ?in_a.as_ref().map(|x| x.0),
+                depth_b = ?in_b.as_ref().map(|x| x.0),
+                "connector spot"
+            );
             let (Some((depth_a, hole_a)), Some((depth_b, hole_b))) = (in_a, in_b) else {
                 // Its neighbours would most likely fail the same way (the wall thins
                 // toward the rim): try elsewhere.
                 spots.retain(|s| s.0.distance(at) > 0.5 * diameter);
                 continue;
             };
-            if depth_a + depth_b < MIN_PIN_IN_DIAMETERS * diameter {
+            // Every pin of a joint gets the same length (see below): the shallowest
+            // hole on each side sets it, and it must stay long enough to align.
+            let least = |side: usize, own: f64| {
+                placed
+                    .iter()
+                    .map(|(c, _)| c.depth_mm[side])
+                    .fold(own, f64::min)
+            };
+            if least(0, depth_a) + least(1, depth_b) < MIN_PIN_IN_DIAMETERS * diameter {
                 spots.retain(|s| s.0.distance(at) > 0.5 * diameter);
                 continue;
             }

@@ -9,6 +9,7 @@
 
 use glam::DVec3;
 
+use super::segment_distance;
 use crate::mesh::{FaceOrigin, Mesh};
 
 /// Centroids tried per island, of its largest triangles: a cap is triangulated without
@@ -127,13 +128,8 @@ fn cut_shortfall(mesh: &Mesh, faces: &[usize], radius: f64) -> f64 {
 fn clearance(p: DVec3, segments: &[(DVec3, DVec3)]) -> f64 {
     segments
         .iter()
-        .map(|&(a, b)| {
-            let ab = b - a;
-            let t = ((p - a).dot(ab) / ab.length_squared().max(f64::MIN_POSITIVE)).clamp(0.0, 1.0);
-            p.distance_squared(a + ab * t)
-        })
+        .map(|&(a, b)| segment_distance(p, a, b))
         .fold(f64::INFINITY, f64::min)
-        .sqrt()
 }
 
 #[cfg(test)]

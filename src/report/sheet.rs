@@ -224,10 +224,11 @@ fn steps(r: &Record) -> String {
                 )
             })
             .collect();
-        let body = if pins.is_empty() {
-            body
-        } else {
-            format!("Press {}, then: {body}", pins.join(" and "))
+        let body = match body.strip_prefix("Join ") {
+            Some(rest) if !pins.is_empty() => {
+                format!("Press {}, then join {rest}", pins.join(" and "))
+            }
+            _ => body,
         };
         // The record's own number, so the sheet and the JSON name the same step.
         put!(out, "<li class=\"step\" value=\"{}\">{body}</li>\n", s.step);

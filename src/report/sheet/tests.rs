@@ -238,3 +238,32 @@ fn a_join_to_several_pieces_names_them_all() {
         "piece 3 to piece 2 along cut 2 (and to piece 1 along cut 3, and to piece 4 along cut 5)."
     ));
 }
+
+#[test]
+fn a_step_with_pins_says_which_to_press_first_and_glued_joints_are_named() {
+    let mut record = fixture();
+    record.steps[1].pins = serde_json::from_value(json!(
+        [{"count": 2, "diameter_mm": 5.0, "pin": "pins/pin-5.0x15.0mm-x2.stl", "into": 1, "cut": 1}]
+    ))
+    .unwrap();
+    record.pins = serde_json::from_value(json!(
+        [{"file": "pins/pin-5.0x15.0mm-x2.stl", "count": 2, "diameter_mm": 5.0, "length_mm": 15.0}]
+    ))
+    .unwrap();
+    record.joints = serde_json::from_value(json!(
+        [{"cut": 1, "pieces": [1, 2], "area_mm2": 800.0, "connectors": 2},
+         {"cut": 2, "pieces": [2, 3], "area_mm2": 40.0, "connectors": 0}]
+    ))
+    .unwrap();
+    let html = assembly_html(&record);
+    assert!(
+        html.contains("Press 2 pins of 5.0 mm into piece 1, then join "),
+        "{html}"
+    );
+    assert!(html.contains("pin-5.0x15.0mm-x2.stl"));
+    assert!(html.contains("Pins too tight? Raise <code>clearance_mm</code>"));
+    assert!(html.contains("glue only: pieces 2 and 3 along cut 2."));
+    // Without connectors, none of it.
+    let plain = assembly_html(&fixture());
+    assert!(!plain.contains("Press ") && !plain.contains("glue only"));
+}
