@@ -234,6 +234,13 @@ pub(crate) fn assert_result(dir: &Path) {
             .mesh;
         check_closed(&mesh).unwrap();
     }
+    // The daemon drills connectors like `cleave decompose`: each pin's file is there.
+    for p in record["pins"].as_array().into_iter().flatten() {
+        let pin = read_stl(&dir.join(p["file"].as_str().unwrap()))
+            .unwrap()
+            .mesh;
+        check_closed(&pin).unwrap();
+    }
 }
 
 /// Nothing half-made in the outbox: no hidden folders, every result complete.
@@ -269,6 +276,13 @@ fn dropped_models_come_out_with_pieces_and_their_originals_in_done() {
     });
     assert_eq!(d.names("outbox"), expected);
     assert_outbox_whole(&d);
+    // The default `[connectors]`: the bunny, once cut, is pinned.
+    let record: Value = serde_json::from_str(
+        &std::fs::read_to_string(d.dir("outbox").join("bunny_10pct/assembly.json")).unwrap(),
+    )
+    .unwrap();
+    assert!(!record["cuts"].as_array().unwrap().is_empty());
+    assert!(!record["connectors"].as_array().unwrap().is_empty());
     assert!(
         d.names("work").is_empty() && d.names("inbox").is_empty() && d.names("failed").is_empty()
     );

@@ -135,6 +135,24 @@ fn verify_shows_the_pieces_of_the_mushroom_need_no_support() {
         assert!(p["time_s"].as_f64().unwrap() > 0.0);
     }
     assert_eq!(r["slicing"]["plates"].as_array().unwrap().len(), 1);
+    // The stem and the cap are pinned together, and the pins print on the plate.
+    let pins: u64 = r["pins"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|p| {
+            assert!(dir.join(p["file"].as_str().unwrap()).is_file(), "{p}");
+            p["count"].as_u64().unwrap()
+        })
+        .sum();
+    let on_plates: u64 = r["slicing"]["plates"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|p| p["pins"].as_u64().unwrap_or(0))
+        .sum();
+    assert!(pins > 0, "no connectors in {}", dir.display());
+    assert_eq!(on_plates, pins);
     assert_eq!(r["slicing"]["support"]["saving_pct"], report["saving_pct"]);
     let html = std::fs::read_to_string(dir.join("assembly.html")).unwrap();
     assert!(html.contains("id=\"slicing\"") && html.contains("plate-<wbr>1.gcode"));
