@@ -52,6 +52,16 @@ fn stream(
     config: HostConfig,
     text: &str,
 ) -> Result<transport::Finished, TransportError> {
+    stream_within(sim, config, text, Duration::from_secs(60))
+}
+
+/// [`stream`], failing the test when the job takes longer than `limit`.
+fn stream_within(
+    sim: &Sim,
+    config: HostConfig,
+    text: &str,
+    limit: Duration,
+) -> Result<transport::Finished, TransportError> {
     let runtime = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()
@@ -61,7 +71,7 @@ fn stream(
         let (_tx, rx) = mpsc::unbounded_channel();
         let mut ignore = |_: &cleave::printer::Event| {};
         let run = transport::run(port, Host::new(config), Some(text), rx, &mut ignore);
-        tokio::time::timeout(Duration::from_secs(60), run)
+        tokio::time::timeout(limit, run)
             .await
             .unwrap_or_else(|_| panic!("the job hung; sim log: {:?}", sim.log()))
     })
@@ -146,6 +156,66 @@ proptest! {
         prop_assert_eq!(sim.job(), want, "PROPTEST_RNG_SEED={}; sim log: {:?}", seed, sim.log());
         // Bytes dropped by the full receive buffer (probes and replays can exceed the
         // budget while old lines still wait in the pipe) are recovered like lost lines.
+    }
+}
+
+/// The faulty link: 10 % of lines with a flipped bit, 2 % of lines and 2 % of
+/// oks lost, a firmware that says `wait` after a second idle (Marlin's NO_TIMEOUTS), the
+/// host's default timeouts. Returns the wall time and how many faults were recovered.
+fn faulty_link(moves: usize, wait_grace: Duration, limit: Duration) -> (Duration, usize) {
+    let faults = Faults {
+        seed: 2026,
+        flip_rate: 0.10,
+        lose_line_rate: 0.02,
+        lose_ok_rate: 0.02,
+        idle_wait: Some(Duration::from_secs(1)),
+        ..Faults::default()
+    };
+    let sim = Sim::start(SimConfig::new(Flavor::Marlin).with_faults(faults));
+    let (text, want) = job(moves);
+    let config = HostConfig {
+        wait_grace,
+        ..HostConfig::default()
+    };
+    let start = Instant::now();
+    stream_within(&sim, config, &text, limit).unwrap();
+    let took = start.elapsed();
+    assert_exactly_once(&sim, &want);
+    let recovered = sim
+        .log()
+        .iter()
+        .filter(|l| l.contains("flipped") || l.contains("lost"))
+        .count();
+    (took, recovered)
+}
+
+#[test]
+fn a_lost_line_is_found_at_the_next_wait_not_at_the_ok_timeout() {
+    // 300 moves: with 2 % of lines and oks lost each costs ten seconds at the
+    // ok-timeout (over two minutes in all); found at the next `wait`, the job must
+    // finish within 60 s.
+    let (took, recovered) = faulty_link(
+        300,
+        HostConfig::default().wait_grace,
+        Duration::from_secs(60),
+    );
+    eprintln!("300 moves, {recovered} faults recovered in {took:?}");
+}
+
+/// The figure: `cargo test --release --test it -- --ignored --nocapture faulty_link_figure`.
+#[test]
+#[ignore = "a measurement: runs for minutes without the wait cue"]
+fn faulty_link_figure() {
+    for (label, grace) in [
+        ("wait as a probe cue", HostConfig::default().wait_grace),
+        ("ok-timeout only", Duration::from_secs(3600)),
+    ] {
+        let (took, recovered) = faulty_link(300, grace, Duration::from_secs(1800));
+        eprintln!(
+            "{label}: 300 moves in {:.1} s, {recovered} faults, {:.2} s per fault",
+            took.as_secs_f64(),
+            took.as_secs_f64() / recovered.max(1) as f64
+        );
     }
 }
 

@@ -135,6 +135,10 @@ pub struct Faults {
     pub silent: bool,
     /// Send nothing on open (a board whose USB does not reset it).
     pub no_start: bool,
+    /// Say `wait` this long after the last byte received, and as often again, while
+    /// idle with nothing queued: Marlin's `NO_TIMEOUTS`, Repetier, OctoPrint's virtual
+    /// printer. `None`: never.
+    pub idle_wait: Option<Duration>,
 }
 
 impl Default for Faults {
@@ -156,6 +160,7 @@ impl Default for Faults {
             fatal_after: None,
             silent: false,
             no_start: false,
+            idle_wait: None,
         }
     }
 }

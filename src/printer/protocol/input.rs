@@ -46,7 +46,7 @@ impl Host {
                 self.timeouts = 0;
                 self.arm_ok_deadline(now);
             }
-            Reply::Wait => {}
+            Reply::Wait => self.on_wait(now),
             Reply::Temperatures(t) => self.events.push_back(Event::Temperatures(t)),
             Reply::Action(action) => self.on_action(action),
             Reply::LineError(text)
@@ -236,22 +236,44 @@ impl Host {
     }
 
     fn ok_timed_out(&mut self, now: Instant) {
+        self.probe(now, "no ok in time");
+    }
+
+    /// `wait`: the firmware is idle with nothing queued. Lines in flight for a while
+    /// then never arrived, or their `ok`s were lost: probe now, as the ok-timeout
+    /// would later. Never taken as an `ok` (that would skip a lost line).
+    fn on_wait(&mut self, now: Instant) {
+        let grace = self.config.wait_grace;
+        let settled = |at: Instant| now.saturating_duration_since(at) >= grace;
+        let stale = self.in_flight.back().is_some_and(|f| settled(f.sent_at))
+            && self.probed_at.is_none_or(settled);
+        let busy = self.long_in_flight() || self.timers.is_set(Timer::ResendOk);
+        let streaming = matches!(
+            self.state,
+            State::Idle | State::Printing | State::Paused | State::Cancelling | State::Handshake
+        );
+        if stale && !busy && streaming {
+            self.probe(now, "the printer waits with a line unanswered");
+        }
+    }
+
+    /// Sends the last line in flight again under its own number: a printer that never
+    /// got it carries it out, one that did asks for the next. Counts towards
+    /// [`HostConfig::max_timeouts`](super::HostConfig::max_timeouts).
+    fn probe(&mut self, now: Instant, why: &str) {
         self.timeouts += 1;
         if self.timeouts >= self.config.max_timeouts {
             self.die(Abort::NoAnswer(self.timeouts));
             return;
         }
-        // Probe with the last line sent, under its own number: a printer that never
-        // got it carries it out, one that did asks for the next.
         if let Some(last) = self.in_flight.back()
             && let Some(s) = self.history.iter().find(|s| s.n == last.n)
         {
             self.urgent.push_back(numbered(s.n, &s.text).into_bytes());
-            self.events.push_back(Event::Log(format!(
-                "no ok in time: sending line {} again",
-                s.n
-            )));
+            self.events
+                .push_back(Event::Log(format!("{why}: sending line {} again", s.n)));
         }
+        self.probed_at = Some(now);
         self.timers.set(Timer::Ok, now + self.config.ok_timeout);
     }
 

@@ -40,6 +40,8 @@ struct InFlight {
     bytes: usize,
     /// A long-running command (G28, M109, …): its `ok` may take minutes.
     long: bool,
+    /// When it was written (first, or last replayed).
+    sent_at: Instant,
 }
 
 /// The G-code file being streamed (the daemon's job is a different thing: the file's
@@ -84,6 +86,8 @@ pub struct Host {
     hellos_sent: u32,
     /// The handshake's M115 line number.
     probe_n: Option<u64>,
+    /// When the last probe (a line sent again for want of its ok) went out.
+    probed_at: Option<Instant>,
     /// The firmware sends `busy:` while it works on long commands: then they need no
     /// longer timeout, the busy lines keep the ordinary one from running out.
     busy_seen: bool,
@@ -110,6 +114,7 @@ impl Host {
             timeouts: 0,
             hellos_sent: 0,
             probe_n: None,
+            probed_at: None,
             busy_seen: false,
         }
     }
@@ -147,6 +152,7 @@ impl Host {
         self.last_resend = None;
         self.timeouts = 0;
         self.probe_n = None;
+        self.probed_at = None;
     }
 
     fn send_hello(&mut self, now: Instant) {
@@ -327,6 +333,7 @@ impl Host {
             n: sent.n,
             bytes: wire.len(),
             long: is_long_running(&sent.text),
+            sent_at: now,
         });
         self.arm_ok_deadline(now);
         Some(wire.into_bytes())

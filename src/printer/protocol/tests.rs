@@ -787,3 +787,50 @@ proptest! {
         prop_assert_eq!(executed, want);
     }
 }
+
+#[test]
+fn a_wait_with_a_line_unanswered_probes_at_once_and_is_never_an_ok() {
+    let mut clock = Clock::new();
+    let mut host = connected(cfg(), &[], &clock);
+    let now = clock.now();
+    host.start_job(&job_lines(3)).unwrap();
+    assert_eq!(sent(&mut host, now), [line(2, "G1 X0")]);
+    // Just sent: a `wait` may have left the printer before the line arrived.
+    let t = clock.advance(Duration::from_millis(100));
+    host.receive_line("wait", t);
+    assert!(
+        sent(&mut host, t).is_empty(),
+        "probed a line still on the wire"
+    );
+    // Half a second on, the line or its ok was lost: probe now, not at 10 s.
+    let t = clock.advance(Duration::from_millis(500));
+    host.receive_line("wait", t);
+    assert_eq!(sent(&mut host, t), [line(2, "G1 X0")]);
+    // A second `wait` right after the probe does not probe again.
+    host.receive_line("wait", t);
+    assert!(sent(&mut host, t).is_empty());
+    // And no wait counted as an ok: line 2 is still unacknowledged.
+    assert!(
+        !events(&mut host)
+            .iter()
+            .any(|e| matches!(e, Event::Progress { .. }))
+    );
+    host.receive_line("ok", t);
+    assert_eq!(sent(&mut host, t), [line(3, "G1 X1")]);
+}
+
+#[test]
+fn a_wait_with_nothing_in_flight_or_a_long_command_running_sends_nothing() {
+    let mut clock = Clock::new();
+    let mut host = connected(cfg(), &[], &clock);
+    let t = clock.advance(Duration::from_secs(5));
+    host.receive_line("wait", t);
+    assert!(sent(&mut host, t).is_empty());
+    host.start_job("G28\n").unwrap();
+    assert_eq!(sent(&mut host, t), [line(2, "G28")]);
+    // Homing can take a minute; Marlin does not say `wait` then, but a stray one must
+    // not make the host send G28 twice.
+    let t = clock.advance(Duration::from_secs(5));
+    host.receive_line("wait", t);
+    assert!(sent(&mut host, t).is_empty());
+}

@@ -27,6 +27,10 @@ pub struct HostConfig {
     pub long_timeout: Duration,
     /// Consecutive ok-timeouts after which the printer is declared dead.
     pub max_timeouts: u32,
+    /// A `wait` (the firmware is idle with an empty queue) while a line has been in
+    /// flight this long means the line or its `ok` was lost: probe at once instead of
+    /// at the ok-timeout. Shorter than this, the line may still be on the wire.
+    pub wait_grace: Duration,
     /// A `Resend` not followed by `ok` within this time counts as acknowledged.
     pub resend_ok_wait: Duration,
     /// The same line requested this many times in a row is fatal.
@@ -50,6 +54,7 @@ impl Default for HostConfig {
             ok_timeout: Duration::from_secs(10),
             long_timeout: Duration::from_secs(30 * 60),
             max_timeouts: 5,
+            wait_grace: Duration::from_millis(500),
             resend_ok_wait: Duration::from_millis(500),
             max_same_resend: 10,
             history: 256,

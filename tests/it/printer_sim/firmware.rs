@@ -97,6 +97,8 @@ pub(super) struct Firmware {
     job_done: u32,
     /// When `disconnect_after` closes the master.
     close_at: Option<Instant>,
+    /// When an idle firmware says `wait` next (`Faults::idle_wait`).
+    next_wait: Option<Instant>,
 }
 
 impl Firmware {
@@ -111,6 +113,7 @@ impl Firmware {
             config.capabilities
         };
         let now = Instant::now();
+        let next_wait = config.faults.idle_wait.map(|every| now + every);
         Firmware {
             flavor: config.flavor,
             autoreport: config.faults.temp_reports,
@@ -135,6 +138,7 @@ impl Firmware {
             current: None,
             job_done: 0,
             close_at: None,
+            next_wait,
         }
     }
 
@@ -225,6 +229,9 @@ impl Firmware {
 
     /// Bytes off the wire: through the emergency parser into the receive buffer.
     fn receive(&mut self, bytes: &[u8]) {
+        if let Some(every) = self.faults.idle_wait {
+            self.next_wait = Some(Instant::now() + every);
+        }
         let cap = match (self.flavor, self.faults.rx_buffer) {
             (_, None) => usize::MAX,
             (Flavor::Klipper, Some(cap)) => cap,
@@ -439,6 +446,7 @@ impl Firmware {
             run.map(|r| r.done_at),
             run.and_then(|r| r.next_busy),
             self.next_report,
+            self.next_wait,
         ]
         .into_iter()
         .flatten()
@@ -480,6 +488,18 @@ impl Firmware {
             self.send(&line);
             let next = at + every;
             self.next_report = Some(if next <= now { now + every } else { next });
+        }
+        if let (Some(every), Some(at)) = (self.faults.idle_wait, self.next_wait)
+            && at <= now
+        {
+            let idle = matches!(self.mode, Mode::Running)
+                && self.connected
+                && self.current.is_none()
+                && !self.has_line();
+            if idle {
+                self.send("wait");
+            }
+            self.next_wait = Some(now + every);
         }
     }
 
