@@ -35,11 +35,13 @@ fn main() {
         .collect();
     match mode.as_str() {
         "loop" => {
-            let mut sum = 0.0;
+            let (mut sum, mut violation) = (0.0, 0.0);
             for g in &genomes {
-                sum += obj.evaluate(g).overhang_mm2;
+                let f = obj.evaluate(g);
+                sum += f.overhang_mm2;
+                violation += f.violation;
             }
-            println!("{sum}");
+            println!("{sum} {violation:e}");
         }
         "poses" => {
             let opts = PoseOptions::default();

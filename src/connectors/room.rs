@@ -12,6 +12,15 @@ use glam::DVec3;
 use super::segment_distance;
 use crate::mesh::{FaceOrigin, Mesh};
 
+/// Marks an empty slot of the edge table.
+const NONE: u32 = u32::MAX;
+
+thread_local! {
+    /// Per mesh vertex, the last edge leaving it (or [`NONE`]): kept empty between
+    /// calls, so only the vertices a call touches are ever written.
+    static HEADS: std::cell::RefCell<Vec<u32>> = const { std::cell::RefCell::new(Vec::new()) };
+}
+
 /// Centroids tried per island, of its largest triangles: a cap is triangulated without
 /// inner points, so a roomy island's largest triangles span its middle.
 const CANDIDATES: usize = 12;
@@ -48,18 +57,42 @@ pub fn joint_shortfall(mesh: &Mesh, radius: f64) -> f64 {
 
 /// The shortfall of the islands one cut's cap faces form.
 fn cut_shortfall(mesh: &Mesh, faces: &[usize], radius: f64) -> f64 {
-    // Directed edges with their face (by position in `faces`), sorted so that an
-    // edge's twin is found by binary search.
+    // Directed edges with their face (by position in `faces`), chained per start
+    // vertex: a twin is found among the few edges leaving the other end, with no sort
+    // (sorting them was most of this test's cost).
     let mut edges: Vec<(u32, u32, u32)> = Vec::with_capacity(3 * faces.len());
     for (k, &f) in faces.iter().enumerate() {
         let [a, b, c] = mesh.faces()[f];
         edges.extend([(a, b, k as u32), (b, c, k as u32), (c, a, k as u32)]);
     }
-    edges.sort_unstable();
-    let twin = |a: u32, b: u32| {
-        let i = edges.partition_point(|e| (e.0, e.1) < (b, a));
-        edges.get(i).filter(|e| (e.0, e.1) == (b, a)).map(|e| e.2)
-    };
+    let twins: Vec<Option<u32>> = HEADS.with(|cell| {
+        let heads = &mut *cell.borrow_mut();
+        if heads.len() < mesh.vertices().len() {
+            heads.resize(mesh.vertices().len(), NONE);
+        }
+        let mut next = vec![NONE; edges.len()];
+        for (e, &(a, _, _)) in edges.iter().enumerate() {
+            next[e] = heads[a as usize];
+            heads[a as usize] = e as u32;
+        }
+        let twin = |a: u32, b: u32| {
+            let mut e = heads[b as usize];
+            while e != NONE {
+                let (_, to, k) = edges[e as usize];
+                if to == a {
+                    return Some(k);
+                }
+                e = next[e as usize];
+            }
+            None
+        };
+        let twins = edges.iter().map(|&(a, b, _)| twin(a, b)).collect();
+        // Leave the table empty for the next call.
+        for &(a, _, _) in &edges {
+            heads[a as usize] = NONE;
+        }
+        twins
+    });
     // Islands: faces joined across shared edges.
     let mut parent: Vec<u32> = (0..faces.len() as u32).collect();
     fn root(parent: &mut [u32], mut i: u32) -> u32 {
@@ -70,8 +103,8 @@ fn cut_shortfall(mesh: &Mesh, faces: &[usize], radius: f64) -> f64 {
         i
     }
     let mut boundary: Vec<(u32, DVec3, DVec3)> = Vec::new();
-    for &(a, b, k) in &edges {
-        match twin(a, b) {
+    for (&(a, b, k), twin) in edges.iter().zip(twins) {
+        match twin {
             Some(other) => {
                 let (r1, r2) = (root(&mut parent, k), root(&mut parent, other));
                 parent[r1.max(r2) as usize] = r1.min(r2);
