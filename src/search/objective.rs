@@ -57,6 +57,23 @@ pub struct ScoredPiece {
     pub joint_shortfall: f64,
 }
 
+impl ScoredPiece {
+    /// `mesh` with what it adds to the score.
+    fn new(mesh: Mesh, score: PieceScore) -> Self {
+        let PieceScore {
+            volume_mm3,
+            pose,
+            joint_shortfall,
+        } = score;
+        ScoredPiece {
+            mesh,
+            volume_mm3,
+            pose,
+            joint_shortfall,
+        }
+    }
+}
+
 /// A decomposition with everything the score was made of.
 #[derive(Clone, Debug)]
 pub struct Scored {
@@ -152,17 +169,8 @@ impl Objective {
                 let pieces = pieces
                     .into_iter()
                     .map(|mesh| {
-                        let PieceScore {
-                            volume_mm3,
-                            pose,
-                            joint_shortfall,
-                        } = self.piece_score(&mesh);
-                        ScoredPiece {
-                            joint_shortfall,
-                            mesh,
-                            volume_mm3,
-                            pose,
-                        }
+                        let score = self.piece_score(&mesh);
+                        ScoredPiece::new(mesh, score)
                     })
                     .collect();
                 (pieces, effective)
@@ -177,21 +185,7 @@ impl Objective {
                     .iter()
                     .zip(meshes.unwrap_or_default())
                     .flat_map(|(leaf, meshes)| leaf.pieces.iter().cloned().zip(meshes))
-                    .map(
-                        |(
-                            PieceScore {
-                                volume_mm3,
-                                pose,
-                                joint_shortfall,
-                            },
-                            mesh,
-                        )| ScoredPiece {
-                            joint_shortfall,
-                            mesh,
-                            volume_mm3,
-                            pose,
-                        },
-                    )
+                    .map(|(score, mesh)| ScoredPiece::new(mesh, score))
                     .collect();
                 (pieces, effective)
             }
