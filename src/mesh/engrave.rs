@@ -302,7 +302,14 @@ pub fn engrave(
             apex: None,
         })
         .collect();
-    sink(mesh, region, &recesses, mesh.origins()[region.faces[0]])
+    // Checked above: the outlines lie in the region.
+    sunk(
+        mesh,
+        region,
+        &in_region,
+        &recesses,
+        mesh.origins()[region.faces[0]],
+    )
 }
 
 /// One recess sunk into a flat region: a convex outline on the region's plane
@@ -328,11 +335,22 @@ pub fn sink(
     recesses: &[Recess],
     walls: FaceOrigin,
 ) -> Result<Mesh, EngraveError> {
-    let n = region.normal;
     if leaves_region(mesh, region, recesses.iter().flat_map(|r| &r.outline)) {
         return Err(EngraveError::OutsideRegion);
     }
     let in_region: HashSet<usize> = region.faces.iter().copied().collect();
+    sunk(mesh, region, &in_region, recesses, walls)
+}
+
+/// [`sink`] once the openings are known to lie in the region (`in_region`: its faces).
+fn sunk(
+    mesh: &Mesh,
+    region: &FlatRegion,
+    in_region: &HashSet<usize>,
+    recesses: &[Recess],
+    walls: FaceOrigin,
+) -> Result<Mesh, EngraveError> {
+    let n = region.normal;
     let cut = mesh.origins()[region.faces[0]];
     let (mut vertices, old_faces, old_origins) = mesh.clone().into_parts();
     let mut faces = Vec::with_capacity(old_faces.len() + recesses.len() * 64);
