@@ -15,10 +15,10 @@ pub use pictures::{
     PICTURE_SIZE, PictureOptions, Pictures, colour_hex, piece_colour, render_pictures,
 };
 pub use record::{
-    CutRecord, FORMAT, Join, LabelRecord, OriginalRecord, ParetoPoint, PicturesRecord,
-    PieceGcodeRecord, PieceRecord, PlateGcodeRecord, RECORD_FILE, Record, RecordError, RestsOn,
-    SettingsRecord, SlicedRecord, Slicing, SourceOverhang, SourceRecord, StepRecord, SupportRecord,
-    VERSION,
+    ConnectorRecord, CutRecord, FORMAT, Join, JointRecord, LabelRecord, OriginalRecord,
+    ParetoPoint, PicturesRecord, PieceGcodeRecord, PieceRecord, PinRecord, PlateGcodeRecord,
+    RECORD_FILE, Record, RecordError, RestsOn, SettingsRecord, SlicedRecord, Slicing,
+    SourceOverhang, SourceRecord, StepPins, StepRecord, SupportRecord, VERSION,
 };
 pub use sheet::{assembly_html, duration_text};
 pub use steps::{Step, assembly_steps};
