@@ -1,11 +1,10 @@
-//! A genome applied to the full mesh: pieces cut, posed, placed on the bed, numbered,
-//! and which pieces mate across which cut.
+//! A genome applied to the full mesh: pieces cut, posed, drilled for their connectors,
+//! placed on the bed and numbered, and which pieces mate across which cut.
 
 use glam::{DMat3, DMat4, DVec3};
 
-use crate::connectors::{Connectors, add_connectors};
-
 use super::{DecomposeConfig, DecomposeError, Piece, SourceFacts, frame_of};
+use crate::connectors::{Connectors, add_connectors};
 use crate::label::engrave_label;
 use crate::mesh::{FaceOrigin, Mesh, Plane};
 use crate::printability::{Pose, best_pose, place_on_bed};
