@@ -21,6 +21,7 @@ pub mod names;
 pub mod pipeline;
 pub mod printability;
 pub mod printer;
+pub mod printhost;
 pub mod report;
 pub mod search;
 pub mod settings;

@@ -2,9 +2,15 @@
 
 use std::path::PathBuf;
 
+use std::time::Duration;
+
 use clap::Args;
+use cleave::printer::Host;
+use cleave::printer::transport;
+use cleave::printhost::Readiness;
 use cleave::search::Method;
-use cleave::settings::Config;
+use cleave::settings::{Config, PrinterSettings};
+use tokio::sync::mpsc;
 
 /// Arguments of `cleave check-config`.
 #[derive(Args)]
@@ -25,10 +31,11 @@ pub(crate) fn run(args: CheckConfigArgs) -> anyhow::Result<()> {
         Some(s) => format!(", slicer {}", s.executable.display()),
         None => String::new(),
     };
-    let printer = match &config.printer {
-        Some(p) if p.auto_print => format!(", printer {} (auto print)", p.port.display()),
-        Some(p) => format!(", printer {}", p.port.display()),
-        None => String::new(),
+    let farm = config.farm();
+    let printer = match farm.len() {
+        0 => String::new(),
+        1 => ", 1 printer".to_owned(),
+        n => format!(", {n} printers"),
     };
     println!(
         "{}: OK (root {}, {} worker{}, method {method}{slicer}{printer})",
@@ -44,5 +51,80 @@ pub(crate) fn run(args: CheckConfigArgs) -> anyhow::Result<()> {
             println!("warning: {e}");
         }
     }
+    let failed = check_printers(&farm);
+    if failed > 0 {
+        anyhow::bail!(
+            "{failed} of {} printer{} failed the check",
+            farm.len(),
+            if farm.len() == 1 { "" } else { "s" }
+        );
+    }
     Ok(())
+}
+
+/// How long a serial printer has to name its firmware.
+const PROBE_TIMEOUT: Duration = Duration::from_secs(15);
+
+/// Asks every printer who it is, one line each; how many failed.
+fn check_printers(farm: &[PrinterSettings]) -> usize {
+    if farm.is_empty() {
+        return 0;
+    }
+    let Ok(runtime) = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+    else {
+        println!("warning: cannot start the checks of the printers");
+        return 0;
+    };
+    let mut failed = 0;
+    for p in farm {
+        let [x, y, z] = p.build_volume_mm.unwrap_or_default();
+        let label = format!(
+            "printer {} ({} {}, {x:.0} × {y:.0} × {z:.0} mm{})",
+            p.name,
+            p.kind.name(),
+            p.address(),
+            if p.auto_print { ", auto print" } else { "" }
+        );
+        match runtime.block_on(check_printer(p)) {
+            Ok(what) => println!("{label}: {what}"),
+            Err(why) => {
+                failed += 1;
+                println!("{label}: error: {why}");
+            }
+        }
+    }
+    failed
+}
+
+/// One printer's firmware or host version and state, or why it cannot be reached.
+async fn check_printer(p: &PrinterSettings) -> Result<String, String> {
+    let Some(host) = p.print_host().map_err(|e| e.to_string())? else {
+        let port = transport::open(&p.port, p.baud).map_err(|e| e.to_string())?;
+        let (_tx, rx) = mpsc::unbounded_channel();
+        let mut ignore = |_: &cleave::printer::Event| {};
+        let probe = transport::run(port, Host::new(p.host_config()), None, rx, &mut ignore);
+        let done = tokio::time::timeout(PROBE_TIMEOUT, probe)
+            .await
+            .map_err(|_| {
+                format!(
+                    "no answer from the firmware in {} s",
+                    PROBE_TIMEOUT.as_secs()
+                )
+            })?
+            .map_err(|e| e.to_string())?;
+        return Ok(done
+            .firmware
+            .name
+            .unwrap_or_else(|| "answers (the firmware did not name itself)".to_owned()));
+    };
+    let v = host.version().await.map_err(|e| e.to_string())?;
+    let state = match v.readiness {
+        Readiness::Ready => "ready".to_owned(),
+        Readiness::Busy(Some(file)) => format!("printing {file}"),
+        Readiness::Busy(None) => "busy".to_owned(),
+        Readiness::NotReady(why) => format!("not ready: {why}"),
+    };
+    Ok(format!("{}, {state}", v.text))
 }

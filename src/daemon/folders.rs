@@ -76,9 +76,14 @@ impl Folders {
         Ok(())
     }
 
-    /// The file an operator creates (or `cleave queue continue` writes) once the
-    /// printer's bed is clear for the next print.
-    pub fn bed_cleared(&self) -> PathBuf {
+    /// The file an operator creates (or `cleave queue continue --printer NAME` or
+    /// the status page writes) once printer `name`'s bed is clear for the next print.
+    pub fn bed_cleared(&self, name: &str) -> PathBuf {
+        self.root.join(format!("bed-cleared.{name}"))
+    }
+
+    /// The bed-cleared file of a farm of one, which needs no printer's name.
+    pub fn bed_cleared_any(&self) -> PathBuf {
         self.root.join("bed-cleared")
     }
 

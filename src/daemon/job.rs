@@ -169,7 +169,7 @@ pub fn run(
             return Ok(Outcome::Failed { reason, moved_to });
         }
     };
-    let prints = match (&published.slicing, auto_print(config)) {
+    let prints = match (&published.slicing, config.auto_print()) {
         (SliceOutcome::Done(sliced), true) => queue_prints(folders, job, &sliced.prints())?,
         _ => Vec::new(),
     };
@@ -223,11 +223,6 @@ fn fail_with_result(
     Ok(moved_to)
 }
 
-/// Whether sliced plates go to the printer on their own.
-fn auto_print(config: &Config) -> bool {
-    config.printer.as_ref().is_some_and(|p| p.auto_print)
-}
-
 /// Queues a copy of each print of the computed result for the printer, before the
 /// result is published: `print/<job id>-NN/`, so doing it again after a crash finds
 /// what was already queued instead of queueing it twice. The marker [`QUEUED`] says
@@ -250,6 +245,8 @@ fn queue_prints(folders: &Folders, job: &Job, prints: &[String]) -> Result<Vec<J
                 std::fs::remove_dir_all(&dir).map_err(at(&dir))?;
             }
             std::fs::create_dir(&dir).map_err(at(&dir))?;
+            // Before the file: only printers with `auto_print` take it.
+            super::printq::mark_from_model(&dir)?;
             // Atomically: recovery takes a folder without a visible file for an empty one.
             crate::atomic::write_with(&dir.join(&name), |f| {
                 std::io::copy(&mut std::fs::File::open(&from)?, f).map(|_| ())
@@ -497,7 +494,11 @@ mod tests {
         assert!(matches!(&r[0], Recovered::Finished(j) if j.name == "m.stl"));
         assert_eq!(names(&f.print), ["1-1-000007-01", "1-1-000007-02"]);
         assert_eq!(names(&f.print.join("1-1-000007-01")), ["m-plate-1.gcode"]);
-        assert_eq!(names(&f.print.join("1-1-000007-02")), ["m-plate-2.gcode"]);
+        // Marked as a model's plate, which only `auto_print` printers take.
+        assert_eq!(
+            names(&f.print.join("1-1-000007-02")),
+            [".plate", "m-plate-2.gcode"]
+        );
         assert_eq!(
             std::fs::read_to_string(f.print.join("1-1-000007-02/m-plate-2.gcode")).unwrap(),
             "G1 X2\n"

@@ -5,6 +5,7 @@
 //! loses nothing: on restart each job left in `work/` is finished or redone.
 
 pub mod claim;
+pub mod farm;
 pub mod folders;
 pub mod inbox;
 pub mod job;

@@ -1,268 +1,236 @@
-//! The print queue: G-code claimed into `print/<id>/` is streamed to the printer one
-//! file after another; after each print the queue waits until the operator says the
-//! bed is clear (unless configured otherwise).
+//! The print queue's files: each plate waits in `print/<id>/`, and the marker
+//! `.started` records which printer it went to *before* the first byte or the upload.
 //!
-//! A print folder gets the marker `.started` before the first byte goes to the
-//! printer. A restart never sends a started print again: the printer may have laid
-//! down part of it, so it goes to `failed/` saying so, and the queue waits for the bed
-//! to be cleared. Prints not yet started are queued again.
+//! That order is what makes a plate print exactly once. A restart reads the markers:
+//! a plate without one never left and is queued again; a plate with one may be on a
+//! printer, so it is never sent again on its own. A serial printer cannot be asked, so
+//! such a plate goes to `failed/` saying which printer; a print host is asked what
+//! became of it ([`crate::daemon::farm`]).
 
-use std::collections::VecDeque;
-use std::sync::{Arc, Mutex};
-use std::time::{Duration, Instant};
+use std::path::Path;
 
-use tokio::sync::mpsc;
-use tracing::{info, warn};
+use serde::{Deserialize, Serialize};
 
-use super::claim::{Job, claimed_folders, file_failure};
-use super::folders::{FolderError, Folders, at, move_into, write_atomic};
-use super::status::{PrintFailed, Printed, PrinterStatus, Printing, Status};
-use crate::printer::transport::{self, TransportError};
-use crate::printer::{Event, Host};
-use crate::settings::PrinterSettings;
+use super::claim::{Job, claimed_folders, unix_now};
+use super::folders::{FolderError, Folders, at, write_atomic};
 
-/// The marker of a print that may have reached the printer.
-const STARTED: &str = ".started";
-/// How often the queue looks for the bed-cleared confirmation.
-const BED_POLL: Duration = Duration::from_millis(250);
-/// Prints kept in the status file's history.
-const HISTORY: usize = 50;
+/// The marker of a plate that may have reached a printer: a [`Dispatch`] in JSON
+/// (empty when an earlier version wrote it: its one serial printer).
+pub const STARTED: &str = ".started";
+/// The marker of a plate sliced from a dropped model, which only printers with
+/// `auto_print` take.
+pub const FROM_MODEL: &str = ".plate";
 
-/// Finds the prints an earlier run left in `print/`: started ones fail (returned
-/// `true`: the bed may not be clear), the others come back in order.
-///
-/// After an interrupted print a bed-cleared confirmation already there is dropped: it
-/// was given before the print that is now on the bed, so only a new one counts.
-pub fn recover(folders: &Folders) -> Result<(Vec<Job>, bool), FolderError> {
-    let mut again = Vec::new();
-    let mut bed_in_use = false;
+/// A G-code file waiting for a printer.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Plate {
+    /// Its folder in `print/`.
+    pub job: Job,
+    /// The largest X, Y, Z its extrusion reaches (mm), which a printer must hold.
+    pub extent_mm: [f64; 3],
+    /// Sliced from a dropped model (rather than dropped as `.gcode`).
+    pub from_model: bool,
+}
+
+impl Plate {
+    /// Reads the plate's G-code to find what it needs; the reason when it is not
+    /// G-code that can be printed.
+    pub fn read(job: Job) -> Result<Plate, String> {
+        let stats = crate::slicer::gcode_stats_file(&job.input()).map_err(|e| {
+            // The error names the file's path in print/, which means nothing to a user.
+            e.to_string()
+                .split_once(": ")
+                .map(|(_, why)| why.to_owned())
+                .unwrap_or_else(|| e.to_string())
+        })?;
+        let from_model = job.dir.join(FROM_MODEL).exists();
+        Ok(Plate {
+            extent_mm: stats.extent_mm.unwrap_or([0.0; 3]),
+            from_model,
+            job,
+        })
+    }
+
+    /// Whether a printer with this build volume holds it.
+    pub fn fits(&self, build_volume_mm: [f64; 3]) -> bool {
+        // Slicers round, and a skirt may touch the edge.
+        const SLACK_MM: f64 = 0.5;
+        self.extent_mm
+            .iter()
+            .zip(build_volume_mm)
+            .all(|(e, v)| *e <= v + SLACK_MM)
+    }
+
+    /// Its size, for messages ("120 × 95 × 12 mm").
+    pub fn size(&self) -> String {
+        let [x, y, z] = self.extent_mm;
+        format!("{x:.0} × {y:.0} × {z:.0} mm")
+    }
+}
+
+/// Where a plate went, written before anything went there.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Dispatch {
+    /// The printer's name; `None` from a marker an earlier version wrote.
+    pub printer: Option<String>,
+    /// The name it has on a print host.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub upload: Option<String>,
+    /// When (Unix time, s).
+    pub unix_s: f64,
+}
+
+impl Dispatch {
+    /// A dispatch to `printer` now.
+    pub fn now(printer: &str, upload: Option<String>) -> Dispatch {
+        Dispatch {
+            printer: Some(printer.to_owned()),
+            upload,
+            unix_s: unix_now_f64(),
+        }
+    }
+}
+
+/// Seconds since the Unix epoch, with their fraction.
+pub fn unix_now_f64() -> f64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(unix_now() as f64, |d| d.as_secs_f64())
+}
+
+/// Records that `job` goes to a printer, durably, before it does.
+pub fn mark_started(job: &Job, dispatch: &Dispatch) -> Result<(), FolderError> {
+    let text = serde_json::to_vec(dispatch).unwrap_or_default();
+    write_atomic(&job.dir.join(STARTED), &text)
+}
+
+/// Takes the record back: nothing reached the printer after all.
+pub fn unmark_started(job: &Job) -> Result<(), FolderError> {
+    let path = job.dir.join(STARTED);
+    match std::fs::remove_file(&path) {
+        Err(e) if e.kind() != std::io::ErrorKind::NotFound => Err(at(&path)(e)),
+        _ => Ok(()),
+    }
+}
+
+/// Marks a folder in `print/` as a plate of a dropped model (before its file is in it).
+pub fn mark_from_model(dir: &Path) -> Result<(), FolderError> {
+    write_atomic(&dir.join(FROM_MODEL), b"")
+}
+
+/// What an earlier run left in `print/`.
+#[derive(Debug, PartialEq)]
+pub enum Left {
+    /// Never dispatched: queue it again.
+    Waiting(Job),
+    /// Dispatched: it may be on the printer.
+    Dispatched(Job, Dispatch),
+}
+
+/// The plates an earlier run left in `print/`, oldest first; empty folders go.
+pub fn recover(folders: &Folders) -> Result<Vec<Left>, FolderError> {
+    let mut left = Vec::new();
     for (dir, id, name) in claimed_folders(&folders.print)? {
         let Some(name) = name else {
             std::fs::remove_dir_all(&dir).map_err(at(&dir))?;
             continue;
         };
         let job = Job { id, dir, name };
-        if job.dir.join(STARTED).exists() {
-            let reason = "the daemon stopped while this was printing; the print may be partly done, so it \
-                          is not sent again on its own. Clear the bed and drop the file in again to reprint it.";
-            file_failure(folders, &job.input(), &job.name, reason)?;
-            std::fs::remove_dir_all(&job.dir).map_err(at(&job.dir))?;
-            warn!(file = %job.name, "interrupted print not resent");
-            bed_in_use = true;
-        } else {
-            again.push(job);
-        }
-    }
-    if bed_in_use {
-        match std::fs::remove_file(folders.bed_cleared()) {
-            Ok(()) => {
-                warn!("a bed-cleared confirmation from before the interrupted print was dropped")
-            }
-            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
-            Err(e) => return Err(at(&folders.bed_cleared())(e)),
-        }
-    }
-    Ok((again, bed_in_use))
-}
-
-/// Runs the queue: takes claimed prints from `jobs` in order, forever.
-pub async fn run(
-    settings: PrinterSettings,
-    folders: Folders,
-    status: Arc<Mutex<Status>>,
-    mut jobs: mpsc::UnboundedReceiver<Job>,
-    mut bed_in_use: bool,
-) {
-    let port = settings.port.display().to_string();
-    let set = |f: &dyn Fn(&mut PrinterStatus)| {
-        if let Ok(mut s) = status.lock() {
-            let p = s.printer.get_or_insert_with(PrinterStatus::default);
-            p.port = port.clone();
-            f(p);
-        }
-    };
-    let mut waiting: VecDeque<Job> = VecDeque::new();
-    loop {
-        set(&|p| {
-            p.queued = waiting.iter().map(|j| j.name.clone()).collect();
-            p.state = if bed_in_use {
-                "waiting for the bed to be cleared"
-            } else {
-                "idle"
-            }
-            .into();
-        });
-        if bed_in_use {
-            // The operator's word that the last print is off the bed.
-            tokio::select! {
-                Some(job) = jobs.recv() => { waiting.push_back(job); continue; }
-                _ = tokio::time::sleep(BED_POLL) => {}
-            }
-            if std::fs::remove_file(folders.bed_cleared()).is_ok() {
-                info!("bed cleared: the next print may start");
-                bed_in_use = false;
-            }
-            continue;
-        }
-        let job = match waiting.pop_front() {
-            Some(job) => job,
-            None => match jobs.recv().await {
-                Some(job) => job,
-                None => return,
-            },
-        };
-        // A confirmation left over from before is not one for the print to come.
-        let _ = std::fs::remove_file(folders.bed_cleared());
-        set(&|p| {
-            p.state = "printing".into();
-            p.printing = Some(Printing {
-                file: job.name.clone(),
-                acked: 0,
-                total: 0,
-            });
-        });
-        info!(file = %job.name, port = %port, "printing");
-        let started = Instant::now();
-        let outcome = print_one(&settings, &job, &status).await;
-        let seconds = started.elapsed().as_secs_f64();
-        match outcome {
-            Ok(lines) => {
-                let moved = move_into(&job.input(), &folders.done, &job.name);
-                let _ = std::fs::remove_dir_all(&job.dir);
-                info!(file = %job.name, lines, seconds = %format!("{seconds:.1}"), "printed");
-                if let Err(e) = moved {
-                    warn!(file = %job.name, "printed, but cannot move it to done/: {e}");
-                }
-                set(&|p| {
-                    p.done.push_front(Printed {
-                        file: job.name.clone(),
-                        lines,
-                        seconds,
-                    });
-                    p.done.truncate(HISTORY);
+        let marker = job.dir.join(STARTED);
+        match std::fs::read(&marker) {
+            Ok(bytes) => {
+                let dispatch = serde_json::from_slice(&bytes).unwrap_or(Dispatch {
+                    printer: None,
+                    upload: None,
+                    unix_s: 0.0,
                 });
+                left.push(Left::Dispatched(job, dispatch));
             }
-            Err(reason) => {
-                warn!(file = %job.name, reason = %reason, "print failed");
-                if let Err(e) = file_failure(&folders, &job.input(), &job.name, &reason) {
-                    warn!(file = %job.name, "cannot move it to failed/: {e}");
-                }
-                let _ = std::fs::remove_dir_all(&job.dir);
-                set(&|p| {
-                    p.failed.push_front(PrintFailed {
-                        file: job.name.clone(),
-                        reason: reason.clone(),
-                    });
-                    p.failed.truncate(HISTORY);
-                });
-            }
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => left.push(Left::Waiting(job)),
+            Err(e) => return Err(at(&marker)(e)),
         }
-        set(&|p| p.printing = None);
-        bed_in_use = settings.confirm_bed_clear;
     }
-}
-
-/// Streams one claimed file; the lines acknowledged, or why it failed.
-async fn print_one(
-    settings: &PrinterSettings,
-    job: &Job,
-    status: &Mutex<Status>,
-) -> Result<usize, String> {
-    let bytes = std::fs::read(job.input()).map_err(|e| format!("cannot read the file: {e}"))?;
-    let text = String::from_utf8_lossy(&bytes).into_owned();
-    write_atomic(&job.dir.join(STARTED), b"").map_err(|e| e.to_string())?;
-    let port = transport::open(&settings.port, settings.baud).map_err(|e| e.to_string())?;
-    let (_control, rx) = mpsc::unbounded_channel();
-    let mut on_event = |e: &Event| {
-        if let Event::Progress { acked, total } = e
-            && let Ok(mut s) = status.lock()
-            && let Some(p) = s.printer.as_mut().and_then(|p| p.printing.as_mut())
-        {
-            p.acked = *acked;
-            p.total = *total;
-        }
-    };
-    match transport::run(
-        port,
-        Host::new(settings.host_config()),
-        Some(&text),
-        rx,
-        &mut on_event,
-    )
-    .await
-    {
-        Ok(done) => Ok(done.lines),
-        Err(TransportError::Cancelled) => Err("cancelled".into()),
-        Err(e) => Err(e.to_string()),
-    }
+    Ok(left)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
 
-    /// A daemon root with these prints claimed in `print/`, oldest first; `started`
-    /// marks which had begun.
-    fn root_with(prints: &[(&str, bool)]) -> (tempfile::TempDir, Folders) {
+    /// A daemon root with these prints claimed in `print/`, oldest first, each with
+    /// its `.started` marker's content if dispatched.
+    fn root_with(prints: &[(&str, Option<&str>)]) -> (tempfile::TempDir, Folders) {
         let dir = tempfile::tempdir().unwrap();
         let folders = Folders::new(dir.path());
         folders.create().unwrap();
         for (i, (name, started)) in prints.iter().enumerate() {
             let job = folders.print.join(format!("0000{i}-job"));
             std::fs::create_dir(&job).unwrap();
-            std::fs::write(job.join(name), format!("G1 X{i}\n")).unwrap();
-            if *started {
-                std::fs::write(job.join(STARTED), b"").unwrap();
+            std::fs::write(job.join(name), format!("G1 X{i} E1\n")).unwrap();
+            if let Some(marker) = started {
+                std::fs::write(job.join(STARTED), marker).unwrap();
             }
         }
         (dir, folders)
     }
 
     #[test]
-    fn unstarted_prints_come_back_in_the_order_they_were_claimed() {
-        let (_dir, folders) =
-            root_with(&[("c.gcode", false), ("a.gcode", false), ("b.gcode", false)]);
-        write_atomic(&folders.bed_cleared(), b"").unwrap();
-        let (again, bed_in_use) = recover(&folders).unwrap();
-        let names: Vec<&str> = again.iter().map(|j| j.name.as_str()).collect();
-        assert_eq!(names, ["c.gcode", "a.gcode", "b.gcode"]);
-        assert!(!bed_in_use);
-        assert!(
-            again.iter().all(|j| j.input().is_file()),
-            "left in place to print"
+    fn undispatched_plates_come_back_in_order_and_dispatched_ones_say_where() {
+        let marker = serde_json::to_string(&Dispatch::now("mk3-a", None)).unwrap();
+        let (_dir, folders) = root_with(&[
+            ("c.gcode", None),
+            ("a.gcode", Some(&marker)),
+            ("b.gcode", None),
+            ("old.gcode", Some("")),
+        ]);
+        let left = recover(&folders).unwrap();
+        let summary: Vec<(String, Option<Option<String>>)> = left
+            .iter()
+            .map(|l| match l {
+                Left::Waiting(j) => (j.name.clone(), None),
+                Left::Dispatched(j, d) => (j.name.clone(), Some(d.printer.clone())),
+            })
+            .collect();
+        assert_eq!(
+            summary,
+            [
+                ("c.gcode".to_owned(), None),
+                ("a.gcode".to_owned(), Some(Some("mk3-a".to_owned()))),
+                ("b.gcode".to_owned(), None),
+                // An earlier version's empty marker: dispatched, printer unknown.
+                ("old.gcode".to_owned(), Some(None)),
+            ]
         );
-        assert!(
-            folders.bed_cleared().exists(),
-            "nothing was interrupted: the operator's word stands"
-        );
-    }
-
-    #[test]
-    fn a_started_print_fails_and_a_confirmation_from_before_it_is_dropped() {
-        let (_dir, folders) = root_with(&[("a.gcode", true), ("b.gcode", false)]);
-        // Given while `a` was printing: it does not cover what `a` left on the bed.
-        write_atomic(&folders.bed_cleared(), b"").unwrap();
-        let (again, bed_in_use) = recover(&folders).unwrap();
-        assert!(bed_in_use);
-        assert_eq!(again.len(), 1);
-        assert_eq!(again[0].name, "b.gcode");
-        assert!(
-            !folders.bed_cleared().exists(),
-            "the stale confirmation is gone"
-        );
-        assert!(folders.failed.join("a.gcode").is_file());
-        let note = std::fs::read_to_string(folders.failed.join("a.gcode.error.txt")).unwrap();
-        assert!(note.contains("partly done"), "{note}");
-        let left: Vec<_> = std::fs::read_dir(&folders.print).unwrap().collect();
-        assert_eq!(left.len(), 1, "only b's folder is left");
     }
 
     #[test]
     fn an_empty_print_folder_is_removed() {
         let (_dir, folders) = root_with(&[]);
         std::fs::create_dir(folders.print.join("00000-empty")).unwrap();
-        let (again, bed_in_use) = recover(&folders).unwrap();
-        assert!(again.is_empty() && !bed_in_use);
+        assert!(recover(&folders).unwrap().is_empty());
         assert_eq!(std::fs::read_dir(&folders.print).unwrap().count(), 0);
+    }
+
+    #[test]
+    fn a_plate_fits_a_printer_that_holds_its_extrusion() {
+        let (_dir, folders) = root_with(&[("p.gcode", None)]);
+        let Left::Waiting(job) = recover(&folders).unwrap().remove(0) else {
+            panic!()
+        };
+        std::fs::write(
+            job.input(),
+            "G1 Z0.2\nG1 X10 Y10\nG1 X150 Y80 E5\nG1 Z30\nG1 X150 Y90 E6\n",
+        )
+        .unwrap();
+        let plate = Plate::read(job.clone()).unwrap();
+        assert_eq!(plate.extent_mm, [150.0, 90.0, 30.0]);
+        assert!(plate.fits([250.0, 210.0, 210.0]));
+        assert!(plate.fits([150.0, 90.0, 30.0]));
+        assert!(!plate.fits([120.0, 120.0, 120.0]));
+        assert!(!plate.fits([200.0, 200.0, 20.0]));
+        assert!(!plate.from_model);
+        std::fs::write(job.input(), "solid cube\nfacet normal 0 0 1\n").unwrap();
+        let e = Plate::read(job).unwrap_err();
+        assert!(e.starts_with("not G-code"), "{e}");
     }
 }

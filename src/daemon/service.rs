@@ -14,10 +14,10 @@ use tokio::signal::unix::{SignalKind, signal};
 use tokio::sync::mpsc;
 use tracing::{error, info, warn};
 
+use super::farm::Farm;
 use super::folders::{FolderError, Folders};
 use super::inbox::{Kind, Settler};
 use super::job::{self, Job, JobError, Outcome, Recovered};
-use super::printq;
 use super::status::{Queued, Status};
 use crate::pipeline::SliceOutcome;
 use crate::settings::Config;
@@ -103,7 +103,7 @@ pub async fn serve(
     folders.create()?;
     let status = Arc::new(Mutex::new(Status::new()));
     let mut queue: VecDeque<Job> = VecDeque::new();
-    let auto_print = config.printer.as_ref().is_some_and(|p| p.auto_print);
+    let auto_print = config.auto_print();
     for r in job::recover(&folders, auto_print)? {
         match r {
             Recovered::Finished(j) => {
@@ -117,28 +117,17 @@ pub async fn serve(
         }
     }
 
-    // The print queue, when there is a printer: prints an earlier run left unstarted
-    // go first; a started one is not resent and the bed must be cleared first.
-    let prints = match &config.printer {
-        Some(settings) => {
-            let (again, bed_in_use) = printq::recover(&folders)?;
-            let (tx, rx) = mpsc::unbounded_channel();
-            for j in again {
-                let _ = tx.send(j);
-            }
-            if let Ok(mut s) = status.lock() {
-                s.printer = Some(super::status::PrinterStatus::default());
-            }
-            tokio::spawn(printq::run(
-                settings.clone(),
-                folders.clone(),
-                Arc::clone(&status),
-                rx,
-                bed_in_use,
-            ));
-            Some(tx)
-        }
-        None => None,
+    // The farm, when there are printers: it settles what an earlier run left in
+    // print/ before it takes anything new.
+    let farm = config.farm();
+    let prints = if farm.is_empty() {
+        None
+    } else {
+        Some(super::farm::start(
+            farm,
+            folders.clone(),
+            Arc::clone(&status),
+        )?)
     };
 
     // File events only mean "look again"; what to take is decided from the folder.
@@ -260,7 +249,7 @@ fn take(
     folders: &Folders,
     status: &Mutex<Status>,
     queue: &mut VecDeque<Job>,
-    prints: Option<&mpsc::UnboundedSender<Job>>,
+    prints: Option<&Farm>,
     path: &std::path::Path,
     kind: Kind,
 ) {
@@ -279,14 +268,17 @@ fn take(
     };
     match kind {
         Kind::Gcode => match prints {
-            Some(tx) => match job::claim_into(&folders.print, path) {
+            Some(farm) => match job::claim_into(&folders.print, path) {
                 Ok(j) => {
-                    info!(job = %j.id, file = %j.name, "queued for the printer");
-                    let _ = tx.send(j);
+                    info!(job = %j.id, file = %j.name, "claimed for the printers");
+                    farm.queue(j);
                 }
                 Err(e) => warn!(file = %name, "could not claim: {e}"),
             },
-            None => reject("G-code, but no printer is configured ([printer] in the config)".into()),
+            None => reject(
+                "G-code, but no printer is configured ([printer] or [[printers]] in the config)"
+                    .into(),
+            ),
         },
         Kind::Model => match job::claim(folders, path) {
             Ok(j) => {
@@ -356,16 +348,16 @@ fn report(
     status: &Mutex<Status>,
     job: &Job,
     result: Result<Outcome, JobError>,
-    prints: Option<&mpsc::UnboundedSender<Job>>,
+    prints: Option<&Farm>,
     attempts: &mut std::collections::HashMap<String, u32>,
 ) -> Option<Duration> {
     // The prints first: they are on disk already, and a status lock poisoned by a
     // panic elsewhere must not keep them from the printer.
     if let Ok(Outcome::Done(d)) = &result {
         for print in &d.prints {
-            info!(job = %print.id, file = %print.name, "queued for the printer");
-            if let Some(tx) = prints {
-                let _ = tx.send(print.clone());
+            info!(job = %print.id, file = %print.name, "claimed for the printers");
+            if let Some(farm) = prints {
+                farm.queue(print.clone());
             }
         }
     }

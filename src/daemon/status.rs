@@ -42,21 +42,44 @@ pub struct Status {
     pub failed: VecDeque<Failed>,
     /// Totals since start.
     pub totals: Totals,
-    /// The print queue, when a printer is configured.
+    /// The farm's printers, in the configuration's order (none without a printer).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub printers: Vec<PrinterStatus>,
+    /// The print queue, when there are printers.
     #[serde(skip_serializing_if = "Option::is_none")]
-    pub printer: Option<PrinterStatus>,
+    pub prints: Option<PrintsStatus>,
 }
 
-/// The printer's part of `status.json`.
+/// One printer of the farm, as `status.json` shows it.
 #[derive(Clone, Debug, Default, Serialize)]
 pub struct PrinterStatus {
-    /// `idle`, `printing`, `waiting for the bed to be cleared`.
-    pub state: String,
-    /// The port.
-    pub port: String,
-    /// The print running now.
-    pub printing: Option<Printing>,
-    /// Files waiting for their turn.
+    /// Its name.
+    pub name: String,
+    /// `serial`, `octoprint` or `moonraker`.
+    pub kind: &'static str,
+    /// Its port or host address.
+    pub address: String,
+    /// `idle`, `printing`, `waiting for the bed to be cleared`, `offline` or `error`.
+    pub state: &'static str,
+    /// Why it is offline or in error, in one line.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub reason: Option<String>,
+    /// The file it is printing.
+    pub job: Option<String>,
+    /// How much of it is done, from 0 to 1, when known.
+    #[serde(serialize_with = "thousandths_opt")]
+    pub progress: Option<f64>,
+    /// Serial: lines acknowledged of the job's lines.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub lines: Option<(usize, usize)>,
+    /// The build volume it takes plates up to (mm).
+    pub build_volume_mm: [f64; 3],
+}
+
+/// The print queue's part of `status.json`: plates waiting and how prints ended.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct PrintsStatus {
+    /// Files waiting for a printer, in order.
     pub queued: Vec<String>,
     /// Finished prints, newest first.
     pub done: VecDeque<Printed>,
@@ -64,25 +87,18 @@ pub struct PrinterStatus {
     pub failed: VecDeque<PrintFailed>,
 }
 
-/// The print running now.
-#[derive(Clone, Debug, Serialize)]
-pub struct Printing {
-    /// The file.
-    pub file: String,
-    /// Lines acknowledged.
-    pub acked: usize,
-    /// Lines in the job.
-    pub total: usize,
-}
-
 /// A finished print.
 #[derive(Clone, Debug, Serialize)]
 pub struct Printed {
     /// The file.
     pub file: String,
-    /// Lines acknowledged.
-    pub lines: usize,
+    /// The printer it ran on.
+    pub printer: String,
+    /// Serial: lines acknowledged.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub lines: Option<usize>,
     /// Seconds it took.
+    #[serde(serialize_with = "hundredths")]
     pub seconds: f64,
 }
 
@@ -91,6 +107,8 @@ pub struct Printed {
 pub struct PrintFailed {
     /// The file.
     pub file: String,
+    /// The printer it was sent to, if it got that far.
+    pub printer: Option<String>,
     /// Why.
     pub reason: String,
 }
@@ -166,7 +184,7 @@ pub struct Finished {
     /// The support the slicer says the cut saves (% of the original's), when verified.
     #[serde(skip_serializing_if = "Option::is_none", serialize_with = "tenths_opt")]
     pub support_saving_pct: Option<f64>,
-    /// G-code queued for the printer (`auto_print`).
+    /// G-code queued for the printers (`auto_print`).
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub queued_for_printer: Vec<String>,
 }
@@ -205,6 +223,13 @@ fn tenths<S: serde::Serializer>(x: &f64, s: S) -> Result<S::Ok, S::Error> {
 fn tenths_opt<S: serde::Serializer>(x: &Option<f64>, s: S) -> Result<S::Ok, S::Error> {
     match x {
         Some(x) => s.serialize_some(&rounded(*x, 1)),
+        None => s.serialize_none(),
+    }
+}
+
+fn thousandths_opt<S: serde::Serializer>(x: &Option<f64>, s: S) -> Result<S::Ok, S::Error> {
+    match x {
+        Some(x) => s.serialize_some(&rounded(*x, 3)),
         None => s.serialize_none(),
     }
 }
@@ -302,6 +327,25 @@ impl Status {
         });
         self.failed.truncate(HISTORY);
         self.totals.failed += 1;
+    }
+
+    /// The printer named `name`, as the farm listed it at start.
+    pub fn printer(&mut self, name: &str) -> Option<&mut PrinterStatus> {
+        self.printers.iter_mut().find(|p| p.name == name)
+    }
+
+    /// A print finished.
+    pub fn printed(&mut self, printed: Printed) {
+        let prints = self.prints.get_or_insert_with(PrintsStatus::default);
+        prints.done.push_front(printed);
+        prints.done.truncate(HISTORY);
+    }
+
+    /// A print failed, or a file could not be printed at all.
+    pub fn print_failed(&mut self, failed: PrintFailed) {
+        let prints = self.prints.get_or_insert_with(PrintsStatus::default);
+        prints.failed.push_front(failed);
+        prints.failed.truncate(HISTORY);
     }
 
     /// Writes the snapshot atomically.

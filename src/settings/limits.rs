@@ -236,6 +236,9 @@ pub const RX_BUFFER: Count = Count::new(16, 65_536).of(" bytes");
 /// Seconds without an ok before the printer is probed (long moves have their own,
 /// longer timeout): below 0.1 s a busy printer is probed continuously.
 pub const OK_TIMEOUT_SECONDS: Span = Span::closed(0.1, 3600.0).of(" seconds");
+/// Seconds one request to a print host may take: a host on the farm's network
+/// answers in well under a second, and a minute covers a large upload.
+pub const REQUEST_TIMEOUT_SECONDS: Span = Span::closed(0.5, 600.0).of(" seconds");
 /// A slice taking longer is stopped (s): no slicer starts in less than a second, and
 /// a slice longer than a day has hung.
 pub const SLICER_TIMEOUT_SECONDS: Span = Span::closed(1.0, 86_400.0).of(" seconds");

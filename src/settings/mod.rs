@@ -13,6 +13,7 @@
 //! errors is one line naming the file, line, column and key.
 
 pub mod limits;
+mod printers;
 mod schema;
 mod toml_errors;
 mod validate;
@@ -22,8 +23,9 @@ mod tests;
 
 use std::path::Path;
 
+pub use printers::{DEFAULT_PRINTER_NAME, is_printer_name};
 pub use schema::{
-    Config, DEFAULT_BUILD_VOLUME_MM, DEFAULT_ROOT, LogFormat, LogLevel, LogSettings,
+    Config, DEFAULT_BUILD_VOLUME_MM, DEFAULT_ROOT, LogFormat, LogLevel, LogSettings, PrinterKind,
     PrinterSettings, SearchSettings, SeedPolicy, SlicerSettings,
 };
 pub use toml_errors::{ConfigError, Location};

@@ -12,6 +12,8 @@ use crate::decompose::{DEFAULT_SEARCH_TRIANGLES, DecomposeConfig, Fidelity};
 use crate::printability::{OverhangOptions, PoseOptions};
 use crate::search::{Method, ObjectiveConfig, SearchConfig};
 
+pub use super::printers::{PrinterKind, PrinterSettings};
+
 /// The daemon's folder unless the configuration names another.
 pub const DEFAULT_ROOT: &str = "/var/lib/cleave";
 
@@ -42,10 +44,14 @@ pub struct Config {
     pub connectors: ConnectorOptions,
     /// What is logged, and how.
     pub log: LogSettings,
-    /// The printer `.gcode` files dropped into the inbox are streamed to (`[printer]`);
-    /// without it they are refused.
+    /// The one printer of a farm of one (`[printer]`); the same keys as an entry of
+    /// `printers`, which it cannot be combined with.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub printer: Option<PrinterSettings>,
+    /// The farm's printers (`[[printers]]`): plates and dropped `.gcode` files go to the
+    /// first idle one they fit. Without any printer, `.gcode` files are refused.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub printers: Vec<PrinterSettings>,
     /// The slicer every result is sliced with (`[slicer]`); without it results hold
     /// pieces only.
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -113,58 +119,6 @@ impl SlicerSettings {
     }
 }
 
-/// The serial printer of the print queue (`[printer]`).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct PrinterSettings {
-    /// Its serial device.
-    pub port: PathBuf,
-    /// Baud rate.
-    pub baud: u32,
-    /// Commands in flight at once (1 waits for each ok).
-    pub window: usize,
-    /// The firmware's receive buffer (bytes): a window never has more in flight.
-    pub rx_buffer: usize,
-    /// Seconds without an ok before the printer is probed again.
-    pub ok_timeout_seconds: f64,
-    /// Sent after a cancelled job (heaters off, …).
-    pub end_script: Vec<String>,
-    /// After each print, wait until the operator says the bed is clear
-    /// (`cleave queue continue`, or a file named `bed-cleared` in the root).
-    pub confirm_bed_clear: bool,
-    /// Queue the plates sliced from every dropped model (needs `[slicer]`).
-    pub auto_print: bool,
-}
-
-impl Default for PrinterSettings {
-    fn default() -> Self {
-        let host = crate::printer::HostConfig::default();
-        PrinterSettings {
-            port: PathBuf::from("/dev/ttyUSB0"),
-            baud: 115_200,
-            window: host.window,
-            rx_buffer: host.rx_buffer,
-            ok_timeout_seconds: host.ok_timeout.as_secs_f64(),
-            end_script: host.end_script,
-            confirm_bed_clear: true,
-            auto_print: false,
-        }
-    }
-}
-
-impl PrinterSettings {
-    /// The protocol settings these describe.
-    pub fn host_config(&self) -> crate::printer::HostConfig {
-        crate::printer::HostConfig {
-            window: self.window,
-            rx_buffer: self.rx_buffer,
-            ok_timeout: seconds(self.ok_timeout_seconds),
-            end_script: self.end_script.clone(),
-            ..crate::printer::HostConfig::default()
-        }
-    }
-}
-
 impl Default for Config {
     fn default() -> Self {
         Config {
@@ -180,6 +134,7 @@ impl Default for Config {
             connectors: ConnectorOptions::default(),
             log: LogSettings::default(),
             printer: None,
+            printers: Vec::new(),
             slicer: None,
         }
     }
@@ -392,7 +347,7 @@ impl Config {
 }
 
 /// A validated config's seconds; anything else saturates rather than panics.
-fn seconds(s: f64) -> Duration {
+pub(super) fn seconds(s: f64) -> Duration {
     Duration::try_from_secs_f64(s).unwrap_or(if s > 0.0 {
         Duration::MAX
     } else {

@@ -81,7 +81,75 @@ fn the_examples_printer_section_uncommented_is_the_default() {
         .to_string();
     assert!(e.contains("auto_print") && e.contains("[slicer]"), "{e}");
     let both = parse("[printer]\nauto_print = true\n[slicer]\n").unwrap();
+    assert!(both.auto_print());
     assert!(both.printer.unwrap().auto_print);
+}
+
+#[test]
+fn a_farm_is_printer_tables_each_checked_for_its_kind() {
+    let c = parse(
+        "[search]\nbuild_volume_mm = [200.0, 200.0, 200.0]\n\
+         [[printers]]\nname = \"mk3-a\"\nport = \"/dev/ttyACM0\"\n\
+         [[printers]]\nname = \"ender\"\nkind = \"octoprint\"\nurl = \"http://octopi.local\"\n\
+         api_key_file = \"/etc/cleave/ender.key\"\nbuild_volume_mm = [220.0, 220.0, 250.0]\n\
+         [[printers]]\nname = \"voron\"\nkind = \"moonraker\"\nurl = \"http://voron.local:7125\"\n",
+    )
+    .unwrap_or_else(|e| panic!("{e}"));
+    let farm = c.farm();
+    let names: Vec<&str> = farm.iter().map(|p| p.name.as_str()).collect();
+    assert_eq!(names, ["mk3-a", "ender", "voron"]);
+    assert_eq!(
+        farm[0].build_volume_mm,
+        Some([200.0; 3]),
+        "the search's volume"
+    );
+    assert_eq!(farm[1].build_volume_mm, Some([220.0, 220.0, 250.0]));
+    assert_eq!(farm[2].kind, PrinterKind::Moonraker);
+    assert!(!c.auto_print());
+    // A farm of one is either section.
+    assert_eq!(parse("[printer]\n").unwrap().farm().len(), 1);
+    assert!(parse("").unwrap().farm().is_empty());
+    for (text, needle) in [
+        (
+            "[printer]\n[[printers]]\nname = \"b\"\n",
+            "'printer' must be absent when [[printers]]",
+        ),
+        (
+            "[[printers]]\nname = \"a\"\n[[printers]]\nname = \"a\"\n",
+            "'name' in [printers[1]] must be unique",
+        ),
+        (
+            "[[printers]]\nname = \"../a\"\n",
+            "'name' in [printers[0]] must be a name",
+        ),
+        (
+            "[[printers]]\nname = \"a\"\nkind = \"octoprint\"\napi_key_file = \"k\"\n",
+            "'url' in [printers[0]] must be the host's address",
+        ),
+        (
+            "[[printers]]\nname = \"a\"\nkind = \"octoprint\"\nurl = \"http://h\"\n",
+            "'api_key_file' in [printers[0]] must be a file",
+        ),
+        (
+            "[[printers]]\nname = \"a\"\nurl = \"http://h\"\n",
+            "'url' in [printers[0]] must be absent for a serial printer",
+        ),
+        (
+            "[[printers]]\nname = \"a\"\nbuild_volume_mm = [0.0, 1.0, 1.0]\n",
+            "'build_volume_mm' in [printers[0]]",
+        ),
+        (
+            "[[printers]]\nname = \"a\"\nauto_print = true\n",
+            "'auto_print' in [printers[0]]",
+        ),
+        ("[[printers]]\nname = \"a\"\nkind = \"klipper\"\n", "kind"),
+    ] {
+        let e = error(text);
+        assert!(e.contains(needle), "{text}: {e}");
+    }
+    // Errors in an entry of the array point at the entry's line.
+    let e = error("[[printers]]\nname = \"a\"\n[[printers]]\nname = \"b\"\nbaud = 1\n");
+    assert!(e.starts_with("cfg/cleave.toml:5:"), "{e}");
 }
 
 #[test]

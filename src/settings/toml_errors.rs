@@ -87,7 +87,7 @@ pub enum ConfigError {
         /// Where the value is; `None` for a configuration not read from a file.
         at: Option<Location>,
         /// Its key.
-        key: &'static str,
+        key: String,
         /// The range, or what the key takes ("in (0, 1]", "a folder").
         expected: String,
         /// The value given.
@@ -107,7 +107,7 @@ impl ConfigError {
             } => {
                 let offset = DeTable::parse(text)
                     .ok()
-                    .and_then(|doc| value_offset(doc.get_ref(), key));
+                    .and_then(|doc| value_offset(doc.get_ref(), &key));
                 ConfigError::OutOfRange {
                     at: Some(Location {
                         path: path.to_path_buf(),
@@ -268,7 +268,21 @@ fn value_offset(table: &DeTable<'_>, key: &str) -> Option<usize> {
         Some((head, rest)) => (head, Some(rest)),
         None => (key, None),
     };
-    let value = table.get(head)?;
+    // `printers[1]`: an entry of an array of tables.
+    let (head, index) = match head.split_once('[') {
+        Some((name, i)) => (
+            name,
+            i.strip_suffix(']').and_then(|i| i.parse::<usize>().ok()),
+        ),
+        None => (head, None),
+    };
+    let mut value = table.get(head)?;
+    if let Some(i) = index {
+        match value.get_ref() {
+            DeValue::Array(items) => value = items.get(i)?,
+            _ => return None,
+        }
+    }
     match (rest, value.get_ref()) {
         (None, _) => Some(value.span().start),
         (Some(rest), DeValue::Table(inner)) => value_offset(inner, rest),

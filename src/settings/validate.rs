@@ -4,7 +4,8 @@
 use std::fmt;
 
 use super::limits::{self, Count, OutOfRange, Span};
-use super::schema::{Config, PrinterSettings, SearchSettings, SlicerSettings};
+use super::printers::is_printer_name;
+use super::schema::{Config, PrinterKind, PrinterSettings, SearchSettings, SlicerSettings};
 use super::toml_errors::ConfigError;
 use crate::connectors::ConnectorOptions;
 
@@ -33,17 +34,48 @@ impl Config {
         count("max_input_mb", &limits::MAX_INPUT_MB, self.max_input_mb)?;
         self.search.validate()?;
         validate_connectors(&self.connectors)?;
-        if let Some(p) = &self.printer {
-            p.validate()?;
+        self.validate_farm()?;
+        if let Some(sl) = &self.slicer {
+            sl.validate()?;
+        }
+        Ok(())
+    }
+}
+
+impl Config {
+    /// Checks every printer, that names are unique, and that `auto_print` has a slicer.
+    fn validate_farm(&self) -> Result<(), ConfigError> {
+        require(
+            self.printer.is_none() || self.printers.is_empty(),
+            "printer",
+            "absent when [[printers]] lists the farm (a farm of one can be either)",
+            "both [printer] and [[printers]]",
+        )?;
+        let keyed = self
+            .printer
+            .iter()
+            .map(|p| ("printer".to_owned(), p))
+            .chain(
+                self.printers
+                    .iter()
+                    .enumerate()
+                    .map(|(i, p)| (format!("printers[{i}]"), p)),
+            );
+        let mut names = std::collections::HashSet::new();
+        for (key, p) in keyed {
+            p.validate(&key)?;
+            require(
+                names.insert(p.name.as_str()),
+                &format!("{key}.name"),
+                "unique among the printers",
+                format_args!("{:?}", p.name),
+            )?;
             require(
                 !p.auto_print || self.slicer.is_some(),
-                "printer.auto_print",
+                &format!("{key}.auto_print"),
                 "false without a [slicer] section (only sliced plates can be printed)",
                 p.auto_print,
             )?;
-        }
-        if let Some(sl) = &self.slicer {
-            sl.validate()?;
         }
         Ok(())
     }
@@ -123,22 +155,63 @@ impl SearchSettings {
 }
 
 impl PrinterSettings {
-    /// Checks that every value is in its key's range (keys as in `[printer]`).
-    pub fn validate(&self) -> Result<(), ConfigError> {
+    /// Checks one printer; `key` is where it is (`printer`, `printers[1]`).
+    pub fn validate(&self, key: &str) -> Result<(), ConfigError> {
+        let at = |field: &str| format!("{key}.{field}");
         require(
-            !self.port.as_os_str().is_empty(),
-            "printer.port",
-            "a device path",
-            "\"\"",
+            is_printer_name(&self.name),
+            &at("name"),
+            "a name of letters, digits, '-', '_' and '.' (at most 64, not starting with '.')",
+            format_args!("{:?}", self.name),
         )?;
-        count("printer.baud", &limits::BAUD, self.baud)?;
-        count("printer.window", &limits::WINDOW, self.window)?;
-        count("printer.rx_buffer", &limits::RX_BUFFER, self.rx_buffer)?;
-        span(
-            "printer.ok_timeout_seconds",
-            &limits::OK_TIMEOUT_SECONDS,
-            self.ok_timeout_seconds,
-        )?;
+        if let Some(volume) = self.build_volume_mm {
+            limits::check_build_volume(volume)
+                .map_err(|e| out_of_range(&at("build_volume_mm"), e, format_args!("{volume:?}")))?;
+        }
+        match self.kind {
+            PrinterKind::Serial => {
+                require(
+                    !self.port.as_os_str().is_empty(),
+                    &at("port"),
+                    "a device path",
+                    "\"\"",
+                )?;
+                require(
+                    self.url.is_none(),
+                    &at("url"),
+                    "absent for a serial printer (a print host needs kind = \"octoprint\" or \"moonraker\")",
+                    self.url.as_deref().unwrap_or_default(),
+                )?;
+                count(&at("baud"), &limits::BAUD, self.baud)?;
+                count(&at("window"), &limits::WINDOW, self.window)?;
+                count(&at("rx_buffer"), &limits::RX_BUFFER, self.rx_buffer)?;
+                span(
+                    &at("ok_timeout_seconds"),
+                    &limits::OK_TIMEOUT_SECONDS,
+                    self.ok_timeout_seconds,
+                )?;
+            }
+            PrinterKind::Octoprint | PrinterKind::Moonraker => {
+                let url = self.url.as_deref().unwrap_or_default();
+                require(
+                    url.starts_with("http://") || url.starts_with("https://"),
+                    &at("url"),
+                    "the host's address, starting with http:// or https://",
+                    format_args!("{url:?}"),
+                )?;
+                require(
+                    self.kind != PrinterKind::Octoprint || self.api_key_file.is_some(),
+                    &at("api_key_file"),
+                    "a file holding the API key (OctoPrint: Settings > Application Keys)",
+                    "nothing",
+                )?;
+                span(
+                    &at("request_timeout_seconds"),
+                    &limits::REQUEST_TIMEOUT_SECONDS,
+                    self.request_timeout_seconds,
+                )?;
+            }
+        }
         Ok(())
     }
 }
@@ -156,7 +229,7 @@ impl SlicerSettings {
         if let Err(e) = crate::slicer::check_arguments(&self.arguments, self.profile.is_some()) {
             return Err(ConfigError::OutOfRange {
                 at: None,
-                key: "slicer.arguments",
+                key: "slicer.arguments".into(),
                 expected: "whole arguments, with {input} and {output} (and {config} with a \
                            profile)"
                     .into(),
@@ -186,7 +259,7 @@ impl SlicerSettings {
 }
 
 /// A whole number against its limit; `value` is any unsigned integer type.
-fn count<T>(key: &'static str, limit: &Count, value: T) -> Result<(), ConfigError>
+fn count<T>(key: &str, limit: &Count, value: T) -> Result<(), ConfigError>
 where
     T: Copy + fmt::Display + TryInto<u64>,
 {
@@ -198,17 +271,17 @@ where
     checked.map(drop).map_err(|e| out_of_range(key, e, value))
 }
 
-fn span(key: &'static str, limit: &Span, value: f64) -> Result<(), ConfigError> {
+fn span(key: &str, limit: &Span, value: f64) -> Result<(), ConfigError> {
     limit
         .check(value)
         .map(drop)
         .map_err(|e| out_of_range(key, e, value))
 }
 
-fn out_of_range(key: &'static str, e: OutOfRange, found: impl fmt::Display) -> ConfigError {
+fn out_of_range(key: &str, e: OutOfRange, found: impl fmt::Display) -> ConfigError {
     ConfigError::OutOfRange {
         at: None,
-        key,
+        key: key.to_owned(),
         expected: e.expected,
         found: found.to_string(),
     }
@@ -217,7 +290,7 @@ fn out_of_range(key: &'static str, e: OutOfRange, found: impl fmt::Display) -> C
 /// A condition that is no numeric range ("a folder", "an existing file").
 fn require(
     ok: bool,
-    key: &'static str,
+    key: &str,
     expected: &'static str,
     found: impl fmt::Display,
 ) -> Result<(), ConfigError> {
@@ -226,7 +299,7 @@ fn require(
     }
     Err(ConfigError::OutOfRange {
         at: None,
-        key,
+        key: key.to_owned(),
         expected: expected.into(),
         found: found.to_string(),
     })

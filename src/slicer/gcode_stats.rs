@@ -30,6 +30,9 @@ pub struct GcodeStats {
     pub time_s: Option<f64>,
     /// Extruded filament per `;TYPE:` role, in order of first appearance (mm).
     pub by_role: Vec<(String, f64)>,
+    /// The largest X, Y and Z an extruding move reaches (mm, the printer's
+    /// coordinates): what a printer's build volume must hold. `None` without one.
+    pub extent_mm: Option<[f64; 3]>,
     /// Lines read.
     pub lines: usize,
 }
@@ -149,6 +152,9 @@ struct State {
     /// Logical E position, as the firmware would have it.
     e: f64,
     relative_e: bool,
+    /// Logical X, Y, Z position.
+    at: [f64; 3],
+    relative_xyz: bool,
     /// Index into `stats.by_role`; `None` before the first `;TYPE:` line.
     role: Option<usize>,
     in_support: bool,
@@ -231,8 +237,10 @@ impl State {
                 self.any_move = true;
                 self.mov(number == 2.0 || number == 3.0, words);
             }
-            (b'G', 90.0) | (b'M', 82.0) => self.relative_e = false,
-            (b'G', 91.0) | (b'M', 83.0) => self.relative_e = true,
+            (b'G', 90.0) => (self.relative_e, self.relative_xyz) = (false, false),
+            (b'G', 91.0) => (self.relative_e, self.relative_xyz) = (true, true),
+            (b'M', 82.0) => self.relative_e = false,
+            (b'M', 83.0) => self.relative_e = true,
             (b'G', 92.0) => self.set_position(words),
             _ => {}
         }
@@ -241,7 +249,15 @@ impl State {
     fn mov(&mut self, arc: bool, words: impl Iterator<Item = Word>) {
         let mut travels = false;
         let mut e = None;
+        let from = self.at;
         for word in words {
+            if let (Some(axis), Some(v)) = (axis(word.letter), word.value) {
+                self.at[axis] = if self.relative_xyz {
+                    self.at[axis] + v
+                } else {
+                    v
+                };
+            }
             match word.letter {
                 b'X' | b'Y' => travels = true,
                 b'I' | b'J' if arc => travels = true,
@@ -257,6 +273,11 @@ impl State {
         // left in the part, and leaving them out is what matches the slicer's own total.
         if travels && delta > 0.0 {
             self.extrude(delta);
+            // Both ends: the material is laid along the whole segment.
+            let extent = self.stats.extent_mm.get_or_insert(from);
+            for i in 0..3 {
+                extent[i] = extent[i].max(from[i]).max(self.at[i]);
+            }
         }
     }
 
@@ -278,16 +299,31 @@ impl State {
         let mut any = false;
         for word in words {
             any = true;
-            if word.letter == b'E'
-                && let Some(e) = word.value
-            {
-                self.e = e;
+            match (word.letter, word.value) {
+                (b'E', Some(e)) => self.e = e,
+                (letter, Some(v)) => {
+                    if let Some(axis) = axis(letter) {
+                        self.at[axis] = v;
+                    }
+                }
+                _ => {}
             }
         }
         // A bare G92 zeroes every axis; with arguments only the named axes change.
         if !any {
             self.e = 0.0;
+            self.at = [0.0; 3];
         }
+    }
+}
+
+/// The position index of an axis letter.
+fn axis(letter: u8) -> Option<usize> {
+    match letter {
+        b'X' => Some(0),
+        b'Y' => Some(1),
+        b'Z' => Some(2),
+        _ => None,
     }
 }
 
@@ -406,6 +442,20 @@ mod tests {
         // M83 before G90: Marlin's G90 makes E absolute again.
         let s = stats("M83\nG90\nG1 X1 E1\nG1 X2 E1\n");
         assert!(close(s.filament_mm, 1.0));
+    }
+
+    #[test]
+    fn the_extent_is_where_material_goes_not_where_the_head_travels() {
+        // A travel to the far corner, a purge at y = -3, a layer at z = 0.2..12.
+        let s = stats(
+            "G28\nG1 X240 Y200 Z30 F9000\nG1 Z0.2\nG1 X10 Y-3 E0\nG1 X60 Y-3 E5\n\
+             G1 X80 Y90 E6\nG1 Z12\nG1 X120 Y95 E7\nG1 X200 Y200 Z40\n",
+        );
+        assert_eq!(s.extent_mm, Some([120.0, 95.0, 12.0]));
+        // Relative moves add up; G92 sets the logical position.
+        let s = stats("G92 X100 Y100 Z5\nG91\nG1 X10 Y-20 E1\nG1 Z1\nG1 X5 E1\n");
+        assert_eq!(s.extent_mm, Some([115.0, 100.0, 6.0]));
+        assert_eq!(stats("G1 X1\n").extent_mm, None);
     }
 
     #[test]

@@ -179,6 +179,20 @@ pub(crate) fn queue_continue(root: &Path) {
     );
 }
 
+/// Tells the daemon one printer's bed is clear, as an operator would.
+pub(crate) fn queue_continue_printer(root: &Path, printer: &str) {
+    let out = Command::new(env!("CARGO_BIN_EXE_cleave"))
+        .args(["queue", "continue", "--printer", printer, "--root"])
+        .arg(root)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
 /// Copies `from` into the inbox the way a careful tool does: under a temporary name,
 /// then renamed.
 pub(crate) fn drop_file(d: &Daemon, from: &Path, name: &str) {
@@ -519,8 +533,8 @@ fn dropped_gcode_is_printed_in_turn_after_the_bed_is_cleared() {
         Duration::from_secs(10),
         |d| {
             d.status().is_some_and(|s| {
-                s["printer"]["state"] == "waiting for the bed to be cleared"
-                    && s["printer"]["queued"]
+                s["printers"][0]["state"] == "waiting for the bed to be cleared"
+                    && s["prints"]["queued"]
                         .as_array()
                         .is_some_and(|q| q.len() == 1)
             })
@@ -554,13 +568,10 @@ fn dropped_gcode_is_printed_in_turn_after_the_bed_is_cleared() {
     assert_eq!(sim.job(), both, "each line once, in order, file after file");
     // status.json follows within a second.
     d.wait_for("the status", Duration::from_secs(5), |d| {
-        d.status().is_some_and(|s| {
-            s["printer"]["done"]
-                .as_array()
-                .is_some_and(|a| a.len() == 2)
-        })
+        d.status()
+            .is_some_and(|s| s["prints"]["done"].as_array().is_some_and(|a| a.len() == 2))
     });
-    assert_eq!(d.status().unwrap()["printer"]["done"][0]["lines"], 41);
+    assert_eq!(d.status().unwrap()["prints"]["done"][0]["lines"], 41);
     assert!(d.names("print").is_empty());
 }
 
@@ -604,7 +615,7 @@ fn a_print_interrupted_by_a_crash_is_not_sent_again() {
         "nothing resent after the restart"
     );
     assert_eq!(
-        d.status().unwrap()["printer"]["state"],
+        d.status().unwrap()["printers"][0]["state"],
         "waiting for the bed to be cleared"
     );
 }
@@ -688,11 +699,8 @@ fn a_dropped_model_is_cut_sliced_and_printed_plate_after_plate() {
     drop_file(&d, &meshes.join("synthetic/mushroom.stl"), "mushroom.stl");
     let printed = |n: usize| {
         move |d: &Daemon| {
-            d.status().is_some_and(|s| {
-                s["printer"]["done"]
-                    .as_array()
-                    .is_some_and(|a| a.len() == n)
-            })
+            d.status()
+                .is_some_and(|s| s["prints"]["done"].as_array().is_some_and(|a| a.len() == n))
         }
     };
     d.wait_for(
@@ -718,8 +726,8 @@ fn a_dropped_model_is_cut_sliced_and_printed_plate_after_plate() {
         Duration::from_secs(10),
         |d| {
             d.status().is_some_and(|s| {
-                s["printer"]["state"] == "waiting for the bed to be cleared"
-                    && s["printer"]["queued"] == serde_json::json!(["mushroom-plate-2.gcode"])
+                s["printers"][0]["state"] == "waiting for the bed to be cleared"
+                    && s["prints"]["queued"] == serde_json::json!(["mushroom-plate-2.gcode"])
             })
         },
     );

@@ -20,6 +20,8 @@ mod daemon;
 mod daemon_failures;
 /// Decomposition end to end: known answers, reassembly, determinism, build volume.
 mod decompose;
+/// The farm: two simulated printers, plates by size, a SIGKILL mid-print.
+mod farm;
 /// Geometry invariants on the real meshes: cuts stay closed, volumes add up, known answers.
 mod geometry;
 /// The printer host against the simulated firmware: fault mixes, `cleave print`.
