@@ -145,12 +145,16 @@ impl Http {
             return Ok(None);
         }
         if !status.is_success() {
+            let mut message = message_of(&text)
+                .unwrap_or_else(|| status.canonical_reason().unwrap_or("").to_owned());
+            if matches!(status.as_u16(), 401 | 403) {
+                message = format!("the API key was not accepted ({message})");
+            }
             return Err(HostError::Refused {
                 host: self.base.clone(),
                 what,
                 status: status.as_u16(),
-                message: message_of(&text)
-                    .unwrap_or_else(|| status.canonical_reason().unwrap_or("").to_owned()),
+                message,
             });
         }
         if text.trim().is_empty() {

@@ -129,6 +129,11 @@ fn three_plates_on_two_printers_each_print_once_on_a_printer_they_fit() {
         note.contains("300 × 100 × 10 mm") && note.contains("large 250"),
         "{note}"
     );
+    // status.json follows within a second.
+    d.wait_for("the status", Duration::from_secs(5), |d| {
+        d.status()
+            .is_some_and(|s| s["prints"]["done"].as_array().is_some_and(|a| a.len() == 3))
+    });
     let status = d.status().unwrap();
     let done = status["prints"]["done"].as_array().unwrap();
     let by: HashMap<&str, &str> = done
@@ -239,4 +244,54 @@ fn a_sigkill_mid_print_then_a_restart_prints_nothing_twice_and_loses_nothing() {
         "each plate reached a printer once"
     );
     assert!(d.names("print").is_empty());
+}
+
+#[test]
+fn a_printer_that_cannot_start_a_plate_leaves_it_for_another() {
+    let mk3 = slow_marlin();
+    let root = tempfile::tempdir().unwrap();
+    // A host nobody answers at, and a "port" that is a plain file: it exists, so the
+    // printer looks available, and opening it as a serial port fails.
+    let not_a_port = root.path().join("not-a-port");
+    std::fs::write(&not_a_port, b"").unwrap();
+    std::fs::write(root.path().join("key"), b"k").unwrap();
+    let config = format!(
+        "settle_seconds = 0.3\n\
+         [[printers]]\nname = \"octo\"\nkind = \"octoprint\"\nurl = \"http://127.0.0.1:{}\"\n\
+         api_key_file = {:?}\nrequest_timeout_seconds = 2.0\n\
+         [[printers]]\nname = \"broken\"\nport = {:?}\nconfirm_bed_clear = false\n\
+         [[printers]]\nname = \"mk3\"\nport = {:?}\nconfirm_bed_clear = false\n",
+        crate::hosts::free_port(),
+        root.path().join("key").display().to_string(),
+        not_a_port.display().to_string(),
+        mk3.path().display().to_string(),
+    );
+    let d = Daemon::start(root.path(), &config);
+    let text = plate(3001, 30, [40.0, 40.0, 4.0]);
+    drop_all(&d, &[("one.gcode", &text)]);
+    d.wait_for("the plate to be printed", Duration::from_secs(60), |d| {
+        d.names("done") == ["one.gcode"]
+    });
+    let texts = HashMap::from([(3001, text)]);
+    assert_eq!(plates_run(&mk3, &texts), [(3001, true)]);
+    d.wait_for("the status", Duration::from_secs(5), |d| {
+        d.status()
+            .is_some_and(|s| s["prints"]["done"][0]["printer"] == "mk3")
+    });
+    let status = d.status().unwrap();
+    let printers = status["printers"].as_array().unwrap();
+    assert_eq!(printers[0]["state"], "offline", "{status}");
+    assert!(
+        printers[0]["reason"]
+            .as_str()
+            .unwrap()
+            .contains("does not answer"),
+        "{status}"
+    );
+    assert!(
+        d.log().contains("not started; back in the queue"),
+        "{}",
+        d.log()
+    );
+    assert!(d.names("failed").is_empty());
 }

@@ -24,6 +24,12 @@ mod decompose;
 mod farm;
 /// Geometry invariants on the real meshes: cuts stay closed, volumes add up, known answers.
 mod geometry;
+/// Real OctoPrint and Moonraker servers on loopback, started once per test binary.
+mod hosts;
+/// The real Moonraker without Klipper: upload, job queue, a farm around it.
+mod moonraker;
+/// The real OctoPrint: the client, wrong keys, hosts down, the daemon through it.
+mod octoprint;
 /// The printer host against the simulated firmware: fault mixes, `cleave print`.
 mod printer;
 /// A simulated Marlin/Klipper/RRF firmware on a real pseudo-terminal, for the printer tests.
