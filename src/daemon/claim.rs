@@ -61,6 +61,11 @@ pub fn claim_into(base: &Path, file: &Path) -> Result<Job, FolderError> {
         .file_name()
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or_default();
+    claim_as(base, file, name)
+}
+
+/// Claims `file` under `base` as `name` (an upload kept under a temporary name).
+pub fn claim_as(base: &Path, file: &Path, name: String) -> Result<Job, FolderError> {
     let id = new_id();
     let dir = base.join(&id);
     std::fs::create_dir(&dir).map_err(at(&dir))?;

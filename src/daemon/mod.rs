@@ -10,6 +10,8 @@ pub mod folders;
 pub mod inbox;
 pub mod job;
 pub mod lock;
+pub mod metrics;
 pub mod printq;
 pub mod service;
 pub mod status;
+pub mod web;

@@ -18,6 +18,7 @@ use super::farm::Farm;
 use super::folders::{FolderError, Folders};
 use super::inbox::{Kind, Settler};
 use super::job::{self, Job, JobError, Outcome, Recovered};
+use super::metrics::Metrics;
 use super::status::{Queued, Status};
 use crate::pipeline::SliceOutcome;
 use crate::settings::Config;
@@ -45,6 +46,9 @@ pub enum DaemonError {
     /// The runtime or signal handlers could not be set up.
     #[error("cannot start: {0}")]
     Runtime(#[from] std::io::Error),
+    /// The status page cannot listen, or its token cannot be read.
+    #[error("the status page cannot start: {0}")]
+    Web(String),
 }
 
 /// How often waiting files are looked at again while they settle.
@@ -119,6 +123,7 @@ pub async fn serve(
 
     // The farm, when there are printers: it settles what an earlier run left in
     // print/ before it takes anything new.
+    let metrics = Arc::new(Metrics::new());
     let farm = config.farm();
     let prints = if farm.is_empty() {
         None
@@ -127,8 +132,14 @@ pub async fn serve(
             farm,
             folders.clone(),
             Arc::clone(&status),
+            Arc::clone(&metrics),
         )?)
     };
+    // Models uploaded through the HTTP API, already claimed.
+    let (upload_tx, mut upload_rx) = mpsc::unbounded_channel::<Job>();
+    if let Some(web) = &config.web {
+        start_web(web, &folders, &status, &metrics, prints.clone(), upload_tx).await?;
+    }
 
     // File events only mean "look again"; what to take is decided from the folder.
     let (poke_tx, mut poke_rx) = mpsc::unbounded_channel::<()>();
@@ -172,9 +183,16 @@ pub async fn serve(
             Some(()) = poke_rx.recv() => look = true,
             _ = rescan.tick() => look = true,
             _ = settle_tick.tick() => look = !settler.waiting().is_empty(),
+            Some(job) = upload_rx.recv() => {
+                queue.push_back(job);
+                changed = true;
+            }
             Some((job, result)) = done_rx.recv() => {
                 running.retain(|j| j.id != job.id);
                 changed = true;
+                if let Ok(Outcome::Done(d)) = &result {
+                    metrics.job_finished(d.seconds);
+                }
                 if let Some(retry) = report(&status, &job, result, prints.as_ref(), &mut attempts) {
                     deferred.push((Instant::now() + retry, job));
                 }
@@ -240,6 +258,58 @@ pub async fn serve(
     queue.clear();
     deferred.clear();
     write_status(&folders, &status, &settler, &queue, &deferred);
+    Ok(())
+}
+
+/// Binds the status page's address (so a taken port fails the start) and serves it.
+async fn start_web(
+    web: &crate::settings::WebSettings,
+    folders: &Folders,
+    status: &Arc<Mutex<Status>>,
+    metrics: &Arc<Metrics>,
+    farm: Option<Farm>,
+    jobs: mpsc::UnboundedSender<Job>,
+) -> Result<(), DaemonError> {
+    let token = match &web.token_file {
+        Some(path) => {
+            let text = std::fs::read_to_string(path).map_err(|e| {
+                DaemonError::Web(format!(
+                    "cannot read the token file {}: {e}",
+                    path.display()
+                ))
+            })?;
+            let token = text.trim();
+            if token.is_empty() {
+                return Err(DaemonError::Web(format!(
+                    "the token file {} is empty",
+                    path.display()
+                )));
+            }
+            Some(Arc::from(token))
+        }
+        None => None,
+    };
+    let listener = tokio::net::TcpListener::bind(&web.listen)
+        .await
+        .map_err(|e| DaemonError::Web(format!("cannot listen on {}: {e}", web.listen)))?;
+    let address = listener
+        .local_addr()
+        .map_or_else(|_| web.listen.clone(), |a| a.to_string());
+    let router = super::web::router(super::web::WebState {
+        folders: folders.clone(),
+        status: Arc::clone(status),
+        metrics: Arc::clone(metrics),
+        farm,
+        jobs,
+        token,
+        max_upload: web.max_upload_bytes(),
+    });
+    info!(address = %address, "status page on http://{address}/");
+    tokio::spawn(async move {
+        if let Err(e) = axum::serve(listener, router).await {
+            error!("the status page stopped: {e}");
+        }
+    });
     Ok(())
 }
 

@@ -166,6 +166,8 @@ pub struct Finished {
     pub file: String,
     /// The result folder.
     pub result: String,
+    /// Its name in the outbox (`/outbox/NAME/` on the status page).
+    pub folder: String,
     /// Pieces.
     pub pieces: usize,
     /// Cuts.
@@ -286,6 +288,11 @@ impl Status {
         self.done.push_front(Finished {
             file: file.to_owned(),
             result: done.result.display().to_string(),
+            folder: done
+                .result
+                .file_name()
+                .map(|n| n.to_string_lossy().into_owned())
+                .unwrap_or_default(),
             pieces: done.pieces,
             cuts: done.cuts,
             overhang_before_mm2: done.overhang_before_mm2,

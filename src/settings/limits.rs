@@ -236,6 +236,8 @@ pub const RX_BUFFER: Count = Count::new(16, 65_536).of(" bytes");
 /// Seconds without an ok before the printer is probed (long moves have their own,
 /// longer timeout): below 0.1 s a busy printer is probed continuously.
 pub const OK_TIMEOUT_SECONDS: Span = Span::closed(0.1, 3600.0).of(" seconds");
+/// The largest upload through the HTTP API (MB), as for files in the inbox.
+pub const MAX_UPLOAD_MB: Count = MAX_INPUT_MB;
 /// Seconds one request to a print host may take: a host on the farm's network
 /// answers in well under a second, and a minute covers a large upload.
 pub const REQUEST_TIMEOUT_SECONDS: Span = Span::closed(0.5, 600.0).of(" seconds");

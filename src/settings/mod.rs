@@ -17,6 +17,7 @@ mod printers;
 mod schema;
 mod toml_errors;
 mod validate;
+mod web;
 
 #[cfg(test)]
 mod tests;
@@ -30,6 +31,7 @@ pub use schema::{
 };
 pub use toml_errors::{ConfigError, Location};
 pub use validate::validate_connectors;
+pub use web::WebSettings;
 
 impl Config {
     /// Reads, parses and validates a configuration file.

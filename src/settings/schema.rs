@@ -56,6 +56,9 @@ pub struct Config {
     /// pieces only.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub slicer: Option<SlicerSettings>,
+    /// The status page and HTTP API (`[web]`); off without it.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub web: Option<super::WebSettings>,
 }
 
 /// The slicer results are sliced with (`[slicer]`).
@@ -136,6 +139,7 @@ impl Default for Config {
             printer: None,
             printers: Vec::new(),
             slicer: None,
+            web: None,
         }
     }
 }

@@ -86,6 +86,31 @@ fn the_examples_printer_section_uncommented_is_the_default() {
 }
 
 #[test]
+fn the_examples_web_section_uncommented_is_the_default() {
+    let section = example_section("web");
+    let c = parse(&section).unwrap_or_else(|e| panic!("{e}\n{section}"));
+    assert_eq!(c.web, Some(WebSettings::default()));
+    for (text, needle) in [
+        (
+            "listen = \"localhost\"",
+            "'listen' in [web] must be an address and port",
+        ),
+        (
+            "listen = \"0.0.0.0:8765\"",
+            "'token_file' in [web] must be a file",
+        ),
+        ("max_upload_mb = 0", "'max_upload_mb' in [web]"),
+    ] {
+        let e = error(&format!("[web]\n{text}\n"));
+        assert!(e.contains(needle), "{text}: {e}");
+    }
+    let c = parse("[web]\nlisten = \"0.0.0.0:8765\"\ntoken_file = \"/etc/cleave/web.token\"\n")
+        .unwrap();
+    assert!(c.web.is_some());
+    assert!(parse("[web]\nlisten = \"[::1]:8765\"\n").is_ok());
+}
+
+#[test]
 fn a_farm_is_printer_tables_each_checked_for_its_kind() {
     let c = parse(
         "[search]\nbuild_volume_mm = [200.0, 200.0, 200.0]\n\
@@ -459,6 +484,20 @@ fn every_ranged_key() -> Vec<Ranged> {
             OK_TIMEOUT_SECONDS,
             &["0", "0.05", "3601"],
             &["0.1", "3600"],
+        ),
+        ranged(
+            "printer",
+            "request_timeout_seconds",
+            REQUEST_TIMEOUT_SECONDS,
+            &["0", "0.4", "601", "nan"],
+            &["0.5", "600"],
+        ),
+        ranged(
+            "web",
+            "max_upload_mb",
+            MAX_UPLOAD_MB,
+            &["0", "65537"],
+            &["1", "65536"],
         ),
         ranged(
             "slicer",

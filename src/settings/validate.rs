@@ -35,6 +35,9 @@ impl Config {
         self.search.validate()?;
         validate_connectors(&self.connectors)?;
         self.validate_farm()?;
+        if let Some(web) = &self.web {
+            web.validate()?;
+        }
         if let Some(sl) = &self.slicer {
             sl.validate()?;
         }
@@ -205,14 +208,38 @@ impl PrinterSettings {
                     "a file holding the API key (OctoPrint: Settings > Application Keys)",
                     "nothing",
                 )?;
-                span(
-                    &at("request_timeout_seconds"),
-                    &limits::REQUEST_TIMEOUT_SECONDS,
-                    self.request_timeout_seconds,
-                )?;
             }
         }
-        Ok(())
+        span(
+            &at("request_timeout_seconds"),
+            &limits::REQUEST_TIMEOUT_SECONDS,
+            self.request_timeout_seconds,
+        )
+    }
+}
+
+impl super::WebSettings {
+    /// Checks `[web]`: an address, and a token for anything but loopback.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let address = self.address();
+        require(
+            address.is_some(),
+            "web.listen",
+            "an address and port, such as \"127.0.0.1:8765\"",
+            format_args!("{:?}", self.listen),
+        )?;
+        require(
+            address.is_none_or(|a| a.ip().is_loopback()) || self.token_file.is_some(),
+            "web.token_file",
+            "a file holding the token when web.listen is not a loopback address \
+             (anyone on the network could upload and clear beds)",
+            "nothing",
+        )?;
+        count(
+            "web.max_upload_mb",
+            &limits::MAX_UPLOAD_MB,
+            self.max_upload_mb,
+        )
     }
 }
 

@@ -51,6 +51,8 @@ pub struct PageCheck {
     /// Full-page PNG screenshot, one pixel per CSS pixel, `PAGE_WIDTH` wide unless the page
     /// overflows sideways.
     pub screenshot_png: Vec<u8>,
+    /// What the probe expression (see [`check_url`]) evaluated to; null without one.
+    pub probe: Value,
 }
 
 impl PageCheck {
@@ -128,6 +130,14 @@ fn check_page_within(browser: &Path, html: &Path, timeout: Duration) -> Result<P
     check_page_watched(browser, html, timeout, &mut None)
 }
 
+/// Loads `url` (a served page) and checks it like [`check_page`]; before the
+/// screenshot, `probe` (a JavaScript expression, awaited if it is a promise) runs in
+/// the page and its value lands in [`PageCheck::probe`]. A probe that waits for the
+/// page's own rendering makes the screenshot show it.
+pub fn check_url(browser: &Path, url: &str, probe: &str) -> Result<PageCheck, String> {
+    check_loaded(browser, url, Some(probe), TIMEOUT, &mut None)
+}
+
 /// `check_page_within` that also tells the browser's process group (set once it
 /// started), so a test can check that nothing of it is left.
 fn check_page_watched(
@@ -142,7 +152,17 @@ fn check_page_watched(
     if !html.is_file() {
         return Err(format!("{} is not a file", html.display()));
     }
-    let url = file_url(&html);
+    check_loaded(browser, &file_url(&html), None, timeout, group)
+}
+
+/// Loads `url` in a fresh browser and collects what went wrong on the page.
+fn check_loaded(
+    browser: &Path,
+    url: &str,
+    probe: Option<&str>,
+    timeout: Duration,
+    group: &mut Option<u32>,
+) -> Result<PageCheck, String> {
     let mut cdp = Cdp::launch(browser, timeout)?;
     *group = Some(cdp.child.id());
 
@@ -173,6 +193,22 @@ fn check_page_watched(
     }
     cdp.wait_for_load()?;
     cdp.settle()?;
+    let probe = match probe {
+        None => Value::Null,
+        Some(expression) => {
+            let eval = cdp.call(
+                s,
+                "Runtime.evaluate",
+                json!({ "expression": expression, "returnByValue": true, "awaitPromise": true }),
+            )?;
+            if let Some(details) = eval.get("exceptionDetails") {
+                return Err(format!("the probe failed: {details}"));
+            }
+            // Whatever the probe's own requests left to report.
+            cdp.settle()?;
+            eval["result"]["value"].clone()
+        }
+    };
 
     let eval = cdp.call(
         s,
@@ -217,6 +253,7 @@ fn check_page_watched(
         failed_loads: std::mem::take(&mut cdp.failed_loads),
         broken_images,
         screenshot_png,
+        probe,
     })
 }
 

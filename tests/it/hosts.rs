@@ -129,6 +129,24 @@ pub(crate) fn http_request(
     key: Option<&str>,
     json: Option<&str>,
 ) -> std::io::Result<(u16, String)> {
+    let mut headers = Vec::new();
+    if let Some(key) = key {
+        headers.push(("X-Api-Key", key));
+    }
+    if json.is_some() {
+        headers.push(("Content-Type", "application/json"));
+    }
+    http(method, url, &headers, json.unwrap_or("").as_bytes())
+}
+
+/// A plain HTTP/1.0 request with these headers and body; the status and the body.
+/// A server that answers before taking the whole body (413) is heard out.
+pub(crate) fn http(
+    method: &str,
+    url: &str,
+    headers: &[(&str, &str)],
+    body: &[u8],
+) -> std::io::Result<(u16, String)> {
     use std::io::Write;
     let rest = url.strip_prefix("http://").unwrap_or(url);
     let (host, path) = rest
@@ -137,21 +155,18 @@ pub(crate) fn http_request(
     let mut stream = std::net::TcpStream::connect(host)?;
     stream.set_read_timeout(Some(Duration::from_secs(20)))?;
     let mut head = format!("{method} {path} HTTP/1.0\r\nHost: {host}\r\n");
-    if let Some(key) = key {
-        head += &format!("X-Api-Key: {key}\r\n");
+    for (k, v) in headers {
+        head += &format!("{k}: {v}\r\n");
     }
-    let body = json.unwrap_or("");
-    if json.is_some() {
-        head += &format!(
-            "Content-Type: application/json\r\nContent-Length: {}\r\n",
-            body.len()
-        );
+    if !body.is_empty() || method == "POST" {
+        head += &format!("Content-Length: {}\r\n", body.len());
     }
     head += "\r\n";
     stream.write_all(head.as_bytes())?;
-    stream.write_all(body.as_bytes())?;
-    let mut text = String::new();
-    stream.read_to_string(&mut text)?;
+    let _ = stream.write_all(body);
+    let mut raw = Vec::new();
+    let _ = stream.read_to_end(&mut raw);
+    let text = String::from_utf8_lossy(&raw).into_owned();
     let status = text
         .split_whitespace()
         .nth(1)

@@ -40,3 +40,5 @@ mod sheet;
 mod slicer;
 /// The systemd unit: hardening keys, `systemd-analyze verify`.
 mod systemd;
+/// The status page and HTTP API: Chromium, uploads, tokens, limits, metrics.
+mod web;

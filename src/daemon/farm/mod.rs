@@ -17,6 +17,7 @@ use tracing::{info, warn};
 
 use super::claim::{Job, file_failure};
 use super::folders::{FolderError, Folders};
+use super::metrics::Metrics;
 use super::printq::{self, Dispatch, Left, Plate};
 use super::status::{PrintFailed, PrinterStatus, PrintsStatus, Status};
 use crate::settings::{PrinterKind, PrinterSettings};
@@ -58,6 +59,7 @@ pub fn start(
     printers: Vec<PrinterSettings>,
     folders: Folders,
     status: Arc<Mutex<Status>>,
+    metrics: Arc<Metrics>,
 ) -> Result<Farm, FolderError> {
     let (events, rx) = mpsc::unbounded_channel();
     if let Ok(mut s) = status.lock() {
@@ -118,6 +120,7 @@ pub fn start(
             single,
             folders: folders.clone(),
             status: Arc::clone(&status),
+            metrics: Arc::clone(&metrics),
             events: events.clone(),
             assignments: rx,
             bed_in_use: bed_in_use[i],

@@ -11,6 +11,7 @@ use tracing::{info, warn};
 use super::{Assignment, FarmEvent};
 use crate::daemon::claim::file_failure;
 use crate::daemon::folders::{Folders, move_into};
+use crate::daemon::metrics::Metrics;
 use crate::daemon::printq::{self, Dispatch, Plate};
 use crate::daemon::status::{PrintFailed, Printed, PrinterStatus, Status};
 use crate::printer::transport::{self, TransportError};
@@ -39,6 +40,7 @@ pub(super) struct Station {
     pub(super) single: bool,
     pub(super) folders: Folders,
     pub(super) status: Arc<Mutex<Status>>,
+    pub(super) metrics: Arc<Metrics>,
     pub(super) events: mpsc::UnboundedSender<FarmEvent>,
     pub(super) assignments: mpsc::UnboundedReceiver<Assignment>,
     /// Its bed holds a print an earlier run left.
@@ -205,14 +207,20 @@ impl Station {
             Err(e) => return Outcome::NotStarted(e.to_string()),
         };
         let (_control, rx) = mpsc::unbounded_channel();
-        let mut on_event = |e: &Event| {
-            if let Event::Progress { acked, total } = e {
+        let mut counted = 0;
+        let mut on_event = |e: &Event| match e {
+            Event::Progress { acked, total } => {
                 let (acked, total) = (*acked, *total);
+                self.metrics
+                    .lines_acked(self.name(), acked.saturating_sub(counted) as u64);
+                counted = counted.max(acked);
                 self.set(|p| {
                     p.lines = Some((acked, total));
                     p.progress = (total > 0).then(|| acked as f64 / total as f64);
                 });
             }
+            Event::Resent { .. } => self.metrics.resent(self.name()),
+            _ => {}
         };
         let host = Host::new(self.settings.host_config());
         match transport::run(port, host, Some(&text), rx, &mut on_event).await {
@@ -313,6 +321,11 @@ impl Station {
             p.progress = None;
             p.lines = None;
         });
+        // A confirmation given while this plate printed is not one for the bed it left.
+        let _ = std::fs::remove_file(self.folders.bed_cleared(self.name()));
+        if self.single {
+            let _ = std::fs::remove_file(self.folders.bed_cleared_any());
+        }
         self.bed_in_use = self.settings.confirm_bed_clear;
     }
 }

@@ -174,6 +174,7 @@ impl Host {
         self.arm_ok_deadline(now);
         self.events
             .push_back(Event::Log(format!("resending from line {k}")));
+        self.events.push_back(Event::Resent { from: k });
     }
 
     fn on_start(&mut self, now: Instant) {
@@ -272,6 +273,7 @@ impl Host {
             self.urgent.push_back(numbered(s.n, &s.text).into_bytes());
             self.events
                 .push_back(Event::Log(format!("{why}: sending line {} again", s.n)));
+            self.events.push_back(Event::Resent { from: s.n });
         }
         self.probed_at = Some(now);
         self.timers.set(Timer::Ok, now + self.config.ok_timeout);

@@ -153,6 +153,11 @@ pub enum Event {
     },
     /// A line worth logging (firmware messages, recoveries).
     Log(String),
+    /// Lines are sent again from this one (the firmware asked, or an ok was overdue).
+    Resent {
+        /// The first line sent again.
+        from: u64,
+    },
     /// A host action the firmware requested (`pause`, `resume`, `cancel`, …).
     Action(String),
     /// The job is paused (no job lines are sent).
