@@ -17,6 +17,9 @@ use tokio::sync::mpsc;
 pub(crate) struct CheckConfigArgs {
     /// The configuration file (e.g. config/cleave.toml).
     file: PathBuf,
+    /// Check the file alone, without asking the printers.
+    #[arg(long)]
+    no_printers: bool,
 }
 
 pub(crate) fn run(args: CheckConfigArgs) -> anyhow::Result<()> {
@@ -51,7 +54,11 @@ pub(crate) fn run(args: CheckConfigArgs) -> anyhow::Result<()> {
             println!("warning: {e}");
         }
     }
-    let failed = check_printers(&farm);
+    let failed = if args.no_printers {
+        0
+    } else {
+        check_printers(&farm)
+    };
     if failed > 0 {
         anyhow::bail!(
             "{failed} of {} printer{} failed the check",
@@ -98,6 +105,33 @@ fn check_printers(farm: &[PrinterSettings]) -> usize {
     failed
 }
 
+/// "Marlin 2.1.2, machine Prusa i3" from an M115 line of `KEY:value` fields, whose
+/// values may hold spaces; the line itself when it has no such fields.
+fn firmware_summary(m115: &str) -> String {
+    const KEYS: [&str; 5] = [
+        "FIRMWARE_NAME:",
+        "SOURCE_CODE_URL:",
+        "PROTOCOL_VERSION:",
+        "MACHINE_TYPE:",
+        "EXTRUDER_COUNT:",
+    ];
+    let field = |key: &str| -> Option<&str> {
+        let start = m115.find(key)? + key.len();
+        let rest = &m115[start..];
+        let end = KEYS
+            .iter()
+            .filter_map(|k| rest.find(&format!(" {k}")))
+            .min()
+            .unwrap_or(rest.len());
+        Some(rest[..end].trim()).filter(|v| !v.is_empty())
+    };
+    match (field("FIRMWARE_NAME:"), field("MACHINE_TYPE:")) {
+        (Some(name), Some(machine)) => format!("{name}, machine {machine}"),
+        (Some(name), None) => name.to_owned(),
+        _ => m115.trim().to_owned(),
+    }
+}
+
 /// One printer's firmware or host version and state, or why it cannot be reached.
 async fn check_printer(p: &PrinterSettings) -> Result<String, String> {
     let Some(host) = p.print_host().map_err(|e| e.to_string())? else {
@@ -114,10 +148,10 @@ async fn check_printer(p: &PrinterSettings) -> Result<String, String> {
                 )
             })?
             .map_err(|e| e.to_string())?;
-        return Ok(done
-            .firmware
-            .name
-            .unwrap_or_else(|| "answers (the firmware did not name itself)".to_owned()));
+        return Ok(done.firmware.name.as_deref().map_or_else(
+            || "answers (the firmware did not name itself)".to_owned(),
+            firmware_summary,
+        ));
     };
     let v = host.version().await.map_err(|e| e.to_string())?;
     let state = match v.readiness {
@@ -127,4 +161,25 @@ async fn check_printer(p: &PrinterSettings) -> Result<String, String> {
         Readiness::NotReady(why) => format!("not ready: {why}"),
     };
     Ok(format!("{}, {state}", v.text))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::firmware_summary;
+
+    #[test]
+    fn the_firmware_line_is_shortened_to_its_name_and_machine() {
+        assert_eq!(
+            firmware_summary(
+                "FIRMWARE_NAME:Marlin 2.1.2 (Sep 1 2023) SOURCE_CODE_URL:github.com/MarlinFirmware/Marlin \
+                 PROTOCOL_VERSION:1.0 MACHINE_TYPE:Original Prusa i3 EXTRUDER_COUNT:1"
+            ),
+            "Marlin 2.1.2 (Sep 1 2023), machine Original Prusa i3"
+        );
+        assert_eq!(
+            firmware_summary("FIRMWARE_NAME:RepRapFirmware"),
+            "RepRapFirmware"
+        );
+        assert_eq!(firmware_summary("Klipper"), "Klipper");
+    }
 }

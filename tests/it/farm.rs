@@ -295,3 +295,51 @@ fn a_printer_that_cannot_start_a_plate_leaves_it_for_another() {
     );
     assert!(d.names("failed").is_empty());
 }
+
+#[test]
+fn check_config_asks_each_serial_printer_for_its_firmware() {
+    let sim = Sim::start(SimConfig::new(Flavor::Marlin));
+    let dir = tempfile::tempdir().unwrap();
+    let config = dir.path().join("cleave.toml");
+    std::fs::write(
+        &config,
+        format!(
+            "[[printers]]\nname = \"mk3\"\nport = {:?}\nbuild_volume_mm = [250.0, 210.0, 210.0]\n\
+             [[printers]]\nname = \"gone\"\nport = \"/dev/cleave-no-such-port\"\n",
+            sim.path().display().to_string()
+        ),
+    )
+    .unwrap();
+    let run = |extra: &[&str]| {
+        std::process::Command::new(env!("CARGO_BIN_EXE_cleave"))
+            .arg("check-config")
+            .arg(&config)
+            .args(extra)
+            .output()
+            .unwrap()
+    };
+    let out = run(&[]);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(!out.status.success(), "{stdout}");
+    let mk3 = stdout
+        .lines()
+        .find(|l| l.starts_with("printer mk3 (serial "))
+        .unwrap_or_else(|| panic!("{stdout}"));
+    assert!(
+        mk3.ends_with("250 × 210 × 210 mm): Marlin 2.1.2 (sim), machine cleave-sim"),
+        "{mk3}"
+    );
+    let gone = stdout
+        .lines()
+        .find(|l| l.starts_with("printer gone (serial /dev/cleave-no-such-port"))
+        .unwrap_or_else(|| panic!("{stdout}"));
+    assert!(gone.contains("error: cannot open"), "{gone}");
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("1 of 2 printers failed the check"),
+        "{out:?}"
+    );
+    // The file alone.
+    let out = run(&["--no-printers"]);
+    assert!(out.status.success(), "{out:?}");
+    assert!(!String::from_utf8_lossy(&out.stdout).contains("printer mk3 ("));
+}
