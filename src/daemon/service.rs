@@ -138,7 +138,16 @@ pub async fn serve(
     // Models uploaded through the HTTP API, already claimed.
     let (upload_tx, mut upload_rx) = mpsc::unbounded_channel::<Job>();
     if let Some(web) = &config.web {
-        start_web(web, &folders, &status, &metrics, prints.clone(), upload_tx).await?;
+        let parts = super::web::Parts {
+            folders: folders.clone(),
+            status: Arc::clone(&status),
+            metrics: Arc::clone(&metrics),
+            farm: prints.clone(),
+            jobs: upload_tx,
+        };
+        super::web::start(web, parts)
+            .await
+            .map_err(DaemonError::Web)?;
     }
 
     // File events only mean "look again"; what to take is decided from the folder.
@@ -258,58 +267,6 @@ pub async fn serve(
     queue.clear();
     deferred.clear();
     write_status(&folders, &status, &settler, &queue, &deferred);
-    Ok(())
-}
-
-/// Binds the status page's address (so a taken port fails the start) and serves it.
-async fn start_web(
-    web: &crate::settings::WebSettings,
-    folders: &Folders,
-    status: &Arc<Mutex<Status>>,
-    metrics: &Arc<Metrics>,
-    farm: Option<Farm>,
-    jobs: mpsc::UnboundedSender<Job>,
-) -> Result<(), DaemonError> {
-    let token = match &web.token_file {
-        Some(path) => {
-            let text = std::fs::read_to_string(path).map_err(|e| {
-                DaemonError::Web(format!(
-                    "cannot read the token file {}: {e}",
-                    path.display()
-                ))
-            })?;
-            let token = text.trim();
-            if token.is_empty() {
-                return Err(DaemonError::Web(format!(
-                    "the token file {} is empty",
-                    path.display()
-                )));
-            }
-            Some(Arc::from(token))
-        }
-        None => None,
-    };
-    let listener = tokio::net::TcpListener::bind(&web.listen)
-        .await
-        .map_err(|e| DaemonError::Web(format!("cannot listen on {}: {e}", web.listen)))?;
-    let address = listener
-        .local_addr()
-        .map_or_else(|_| web.listen.clone(), |a| a.to_string());
-    let router = super::web::router(super::web::WebState {
-        folders: folders.clone(),
-        status: Arc::clone(status),
-        metrics: Arc::clone(metrics),
-        farm,
-        jobs,
-        token,
-        max_upload: web.max_upload_bytes(),
-    });
-    info!(address = %address, "status page on http://{address}/");
-    tokio::spawn(async move {
-        if let Err(e) = axum::serve(listener, router).await {
-            error!("the status page stopped: {e}");
-        }
-    });
     Ok(())
 }
 

@@ -165,25 +165,21 @@ impl Drop for Daemon {
     }
 }
 
-/// Tells the daemon's print queue the bed is clear, as an operator would.
+/// Tells the daemon's only printer its bed is clear, as an operator would.
 pub(crate) fn queue_continue(root: &Path) {
-    let out = Command::new(env!("CARGO_BIN_EXE_cleave"))
-        .args(["queue", "continue", "--root"])
-        .arg(root)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    queue_continue_with(root, &[]);
 }
 
 /// Tells the daemon one printer's bed is clear, as an operator would.
 pub(crate) fn queue_continue_printer(root: &Path, printer: &str) {
+    queue_continue_with(root, &["--printer", printer]);
+}
+
+fn queue_continue_with(root: &Path, args: &[&str]) {
     let out = Command::new(env!("CARGO_BIN_EXE_cleave"))
-        .args(["queue", "continue", "--printer", printer, "--root"])
+        .args(["queue", "continue", "--root"])
         .arg(root)
+        .args(args)
         .output()
         .unwrap();
     assert!(

@@ -29,6 +29,7 @@ use super::folders::Folders;
 use super::inbox::{Kind, classify};
 use super::metrics::Metrics;
 use super::status::Status;
+use crate::settings::WebSettings;
 
 /// The page: one file, no network access needed (no CDN, no fonts).
 const PAGE: &str = include_str!("page.html");
@@ -36,9 +37,9 @@ const PAGE: &str = include_str!("page.html");
 /// carry it too.
 const COOKIE: &str = "cleave_token";
 
-/// What the handlers share.
+/// What the daemon hands the status page.
 #[derive(Clone)]
-pub struct WebState {
+pub struct Parts {
     /// The daemon's folders.
     pub folders: Folders,
     /// The live status.
@@ -49,6 +50,48 @@ pub struct WebState {
     pub farm: Option<Farm>,
     /// Claimed models for the daemon's job queue.
     pub jobs: mpsc::UnboundedSender<Job>,
+}
+
+/// Reads the token, binds the address (so a taken port fails the start, not a later
+/// request) and serves the page until the daemon stops; why it cannot, in one line.
+pub async fn start(web: &WebSettings, parts: Parts) -> Result<(), String> {
+    let token = match &web.token_file {
+        Some(path) => {
+            let text = std::fs::read_to_string(path)
+                .map_err(|e| format!("cannot read the token file {}: {e}", path.display()))?;
+            let token = text.trim();
+            if token.is_empty() {
+                return Err(format!("the token file {} is empty", path.display()));
+            }
+            Some(Arc::from(token))
+        }
+        None => None,
+    };
+    let listener = tokio::net::TcpListener::bind(&web.listen)
+        .await
+        .map_err(|e| format!("cannot listen on {}: {e}", web.listen))?;
+    let address = listener
+        .local_addr()
+        .map_or_else(|_| web.listen.clone(), |a| a.to_string());
+    let app = router(WebState {
+        parts,
+        token,
+        max_upload: web.max_upload_bytes(),
+    });
+    info!(address = %address, "status page on http://{address}/");
+    tokio::spawn(async move {
+        if let Err(e) = axum::serve(listener, app).await {
+            tracing::error!("the status page stopped: {e}");
+        }
+    });
+    Ok(())
+}
+
+/// What the handlers share.
+#[derive(Clone)]
+pub struct WebState {
+    /// What the daemon handed over.
+    pub parts: Parts,
     /// The token every request needs, if any.
     pub token: Option<Arc<str>>,
     /// The largest upload (bytes).
@@ -57,7 +100,7 @@ pub struct WebState {
 
 /// The router of every page and endpoint.
 pub fn router(state: WebState) -> Router {
-    let outbox = state.folders.outbox.clone();
+    let outbox = state.parts.folders.outbox.clone();
     let guarded = Router::new()
         .route("/api/status", get(status))
         .route("/api/jobs", post(upload))
@@ -119,7 +162,7 @@ fn same(a: &[u8], b: &[u8]) -> bool {
 }
 
 async fn status(State(state): State<WebState>) -> Response {
-    let snapshot = state.status.lock().map(|s| s.clone());
+    let snapshot = state.parts.status.lock().map(|s| s.clone());
     match snapshot {
         Ok(s) => axum::Json(s).into_response(),
         Err(_) => refuse(
@@ -130,8 +173,13 @@ async fn status(State(state): State<WebState>) -> Response {
 }
 
 async fn metrics(State(state): State<WebState>) -> Response {
-    let snapshot = state.status.lock().map(|s| s.clone()).unwrap_or_default();
-    let text = state.metrics.encode(&snapshot);
+    let snapshot = state
+        .parts
+        .status
+        .lock()
+        .map(|s| s.clone())
+        .unwrap_or_default();
+    let text = state.parts.metrics.encode(&snapshot);
     (
         [(
             header::CONTENT_TYPE,
@@ -177,7 +225,7 @@ async fn upload(
         Ok(kind) => kind,
         Err(why) => return refuse(StatusCode::BAD_REQUEST, why),
     };
-    if kind == Kind::Gcode && state.farm.is_none() {
+    if kind == Kind::Gcode && state.parts.farm.is_none() {
         return refuse(
             StatusCode::BAD_REQUEST,
             "G-code, but no printer is configured ([printer] or [[printers]] in the config)",
@@ -201,7 +249,7 @@ async fn upload(
     }
     // Hidden while it arrives, so the inbox's watcher never takes half a file.
     static NEXT: AtomicU64 = AtomicU64::new(0);
-    let temp: PathBuf = state.folders.inbox.join(format!(
+    let temp: PathBuf = state.parts.folders.inbox.join(format!(
         ".upload-{}-{}",
         std::process::id(),
         NEXT.fetch_add(1, Ordering::Relaxed)
@@ -229,8 +277,8 @@ async fn upload(
         }
     }
     let base = match kind {
-        Kind::Gcode => &state.folders.print,
-        _ => &state.folders.work,
+        Kind::Gcode => &state.parts.folders.print,
+        _ => &state.parts.folders.work,
     };
     let job = match claim_as(base, &temp, name.clone()) {
         Ok(job) => job,
@@ -238,10 +286,10 @@ async fn upload(
     };
     info!(job = %job.id, file = %job.name, "uploaded");
     let id = job.id.clone();
-    match (kind, &state.farm) {
+    match (kind, &state.parts.farm) {
         (Kind::Gcode, Some(farm)) => farm.queue(job),
         _ => {
-            let _ = state.jobs.send(job);
+            let _ = state.parts.jobs.send(job);
         }
     }
     (
@@ -286,6 +334,7 @@ async fn receive(body: Body, path: &std::path::Path, limit: u64) -> Result<u64, 
 
 async fn bed_cleared(State(state): State<WebState>, Path(name): Path<String>) -> Response {
     let printer_state = state
+        .parts
         .status
         .lock()
         .ok()
@@ -296,7 +345,7 @@ async fn bed_cleared(State(state): State<WebState>, Path(name): Path<String>) ->
             format!("the farm has no printer named {name:?}"),
         ),
         Some("waiting for the bed to be cleared") => {
-            match super::folders::write_atomic(&state.folders.bed_cleared(&name), b"") {
+            match super::folders::write_atomic(&state.parts.folders.bed_cleared(&name), b"") {
                 Ok(()) => {
                     info!(printer = %name, "bed marked clear from the status page");
                     (StatusCode::ACCEPTED, axum::Json(json!({ "printer": name }))).into_response()
