@@ -31,6 +31,12 @@ impl std::fmt::Debug for Http {
 
 impl Http {
     pub(super) fn new(options: &HostOptions) -> Result<Http, HostError> {
+        // reqwest is built without a default TLS provider (see Cargo.toml): ring, once
+        // per process. A second install is refused, which is the same provider.
+        static PROVIDER: std::sync::Once = std::sync::Once::new();
+        PROVIDER.call_once(|| {
+            let _ = rustls::crypto::ring::default_provider().install_default();
+        });
         let client = reqwest::Client::builder()
             .timeout(options.timeout)
             .connect_timeout(options.timeout.min(Duration::from_secs(5)))
@@ -213,6 +219,19 @@ fn plain(e: &reqwest::Error) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_client_for_an_https_host_can_be_built() {
+        // Without a TLS provider reqwest panics here; with ring it builds.
+        let options = HostOptions {
+            url: "https://octopi.local".into(),
+            api_key: Some("secret-key".into()),
+            timeout: Duration::from_secs(1),
+        };
+        let http = Http::new(&options).unwrap();
+        assert_eq!(http.host(), "https://octopi.local");
+        assert!(!format!("{http:?}").contains("secret-key"));
+    }
 
     #[test]
     fn the_hosts_own_message_is_found_in_either_shape() {
