@@ -35,7 +35,12 @@ impl Http {
         // per process. A second install is refused, which is the same provider.
         static PROVIDER: std::sync::Once = std::sync::Once::new();
         PROVIDER.call_once(|| {
-            let _ = rustls::crypto::ring::default_provider().install_default();
+            // rustls deprecates ring's provider for its lack of post-quantum key
+            // exchange; for a print host on the farm's own network that is an accepted
+            // trade against building aws-lc.
+            #[allow(deprecated)]
+            let provider = rustls::crypto::ring::default_provider();
+            let _ = provider.install_default();
         });
         let client = reqwest::Client::builder()
             .timeout(options.timeout)
