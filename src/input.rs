@@ -6,7 +6,10 @@
 use std::io::Read;
 use std::path::Path;
 
-use crate::mesh::{Mesh, NotSolid, StlErrorKind, into_solid, parse_stl};
+use crate::mesh::{
+    Mesh, NotSolid, RepairReport, StlErrorKind, Topology, Unrepairable, into_solid, parse_stl,
+    repair, topology,
+};
 
 /// Largest input read by default (bytes): a 512 MB binary STL holds about ten million
 /// triangles, far more than any printable model needs.
@@ -23,6 +26,8 @@ pub struct Model {
     pub mesh: Mesh,
     /// The file's size (bytes).
     pub bytes: u64,
+    /// What repair did, when the file was not a closed solid as it came.
+    pub repair: Option<RepairReport>,
 }
 
 /// Why a file is not a model cleave can cut.
@@ -49,6 +54,14 @@ pub enum InputError {
     /// The mesh is not a closed solid.
     #[error("{0}")]
     NotSolid(NotSolid),
+    /// The mesh is not a closed solid, and repair cannot make it one safely.
+    #[error("{} and cannot be repaired: {why}", what_is_wrong(topology))]
+    Unrepairable {
+        /// What is wrong with the surface as it came.
+        topology: Topology,
+        /// Why repair cannot make it a solid.
+        why: Unrepairable,
+    },
     /// The model is too small to print: probably in other units.
     #[error(
         "the model is {} mm across: is it in metres? scale it first (cleave reads STL in millimetres)",
@@ -58,6 +71,21 @@ pub enum InputError {
         /// Its largest extent (mm).
         size_mm: f64,
     },
+}
+
+/// "the mesh is not watertight (3 open and 0 non-manifold edges)", or the winding.
+fn what_is_wrong(t: &Topology) -> String {
+    if t.is_closed() {
+        format!(
+            "the mesh's faces are not consistently wound ({} edges disagree)",
+            t.misoriented_edges
+        )
+    } else {
+        format!(
+            "the mesh is not watertight ({} open and {} non-manifold edges)",
+            t.boundary_edges, t.nonmanifold_edges
+        )
+    }
 }
 
 fn mb(bytes: u64) -> String {
@@ -89,6 +117,15 @@ pub fn read_model(path: &Path, max_bytes: u64) -> Result<Model, InputError> {
     parse_model(&read_bytes(path, max_bytes)?)
 }
 
+/// Whether a surface that is not a closed solid as it comes is repaired or refused.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Repair {
+    /// Repaired as slicers do ([`crate::mesh::repair`]), and what was done reported.
+    Allowed,
+    /// Refused, as a file that needs repair.
+    Refused,
+}
+
 /// Reads a file whole, refusing one larger than `max_bytes` before reading it.
 pub fn read_bytes(path: &Path, max_bytes: u64) -> Result<Vec<u8>, InputError> {
     let file = std::fs::File::open(path).map_err(InputError::Io)?;
@@ -113,10 +150,24 @@ pub fn read_bytes(path: &Path, max_bytes: u64) -> Result<Vec<u8>, InputError> {
     Ok(bytes)
 }
 
-/// Turns a file's bytes into a model.
+/// Turns a file's bytes into a model, repairing it if need be.
 pub fn parse_model(bytes: &[u8]) -> Result<Model, InputError> {
+    parse_model_with(bytes, Repair::Allowed)
+}
+
+/// Turns a file's bytes into a model; a surface that is not a closed solid is repaired
+/// or refused, as `repair` says.
+pub fn parse_model_with(bytes: &[u8], repair_it: Repair) -> Result<Model, InputError> {
     let file = parse_stl(bytes).map_err(InputError::Stl)?;
-    let mesh = into_solid(file.mesh).map_err(InputError::NotSolid)?;
+    let t = topology(&file.mesh);
+    let (mesh, report) = if (t.is_closed() && t.is_oriented()) || repair_it == Repair::Refused {
+        (file.mesh, None)
+    } else {
+        let (mesh, report) =
+            repair(&file.mesh).map_err(|why| InputError::Unrepairable { topology: t, why })?;
+        (mesh, Some(report))
+    };
+    let mesh = into_solid(mesh).map_err(InputError::NotSolid)?;
     let size_mm = mesh.aabb().map_or(0.0, |b| b.size().max_element());
     if size_mm < MIN_MODEL_SIZE_MM {
         return Err(InputError::TooSmall { size_mm });
@@ -124,6 +175,7 @@ pub fn parse_model(bytes: &[u8]) -> Result<Model, InputError> {
     Ok(Model {
         mesh,
         bytes: bytes.len() as u64,
+        repair: report,
     })
 }
 

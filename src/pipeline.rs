@@ -8,7 +8,7 @@
 use std::path::{Path, PathBuf};
 
 use crate::decompose::{DecomposeConfig, DecomposeError, Decomposition, decompose};
-use crate::input::{InputError, parse_model, read_bytes};
+use crate::input::{InputError, Repair, parse_model_with, read_bytes};
 use crate::mesh::Mesh;
 use crate::report::{ReportError, piece_file, record_slicing, write_files};
 use crate::slicer::{Original, Sliced, Slicer, SlicingError, SlicingOptions, slice_result};
@@ -69,6 +69,8 @@ pub struct Request<'a> {
     pub replace: bool,
     /// Largest input read (bytes).
     pub max_input_bytes: u64,
+    /// Whether a model that is not a closed solid as it comes is repaired.
+    pub repair: Repair,
 }
 
 /// The steps of a run, in order.
@@ -226,11 +228,13 @@ pub fn run(
         Source::Bytes { bytes, .. } => bytes.into(),
     };
     let config = (request.configure)(&bytes);
-    let mesh = parse_model(&bytes)?.mesh;
+    let model = parse_model_with(&bytes, request.repair)?;
     drop(bytes);
+    let mesh = model.mesh;
 
     events(Event::Stage(Stage::Decompose));
-    let d = decompose(&mesh, &config, &mut |p| events(Event::Search(p)))?;
+    let mut d = decompose(&mesh, &config, &mut |p| events(Event::Search(p)))?;
+    d.source.repair = model.repair;
 
     events(Event::Stage(Stage::Write));
     let write_error = |e: std::io::Error, path: &Path| {
@@ -347,6 +351,7 @@ mod tests {
             slicing: None,
             replace: false,
             max_input_bytes: crate::input::DEFAULT_MAX_INPUT_BYTES,
+            repair: Repair::Allowed,
         }
     }
 

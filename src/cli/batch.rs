@@ -117,6 +117,8 @@ pub(crate) struct BatchOptions {
     pub json: bool,
     /// Models run at once.
     pub jobs: NonZeroUsize,
+    /// Whether a model that is not a closed solid is repaired.
+    pub repair: cleave::input::Repair,
 }
 
 /// A model's finished result, as its report line tells it.
@@ -234,6 +236,7 @@ fn run_one(
         slicing: None,
         replace: opts.force,
         max_input_bytes: cleave::input::DEFAULT_MAX_INPUT_BYTES,
+        repair: opts.repair,
     };
     let p = pipeline::run(&request, events).map_err(|e| e.to_string())?;
     let d = &p.decomposition;

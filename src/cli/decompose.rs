@@ -58,6 +58,9 @@ pub(crate) struct JobArgs {
     /// Replace an existing result folder.
     #[arg(long)]
     force: bool,
+    /// Refuse a model that is not a closed solid instead of repairing it.
+    #[arg(long)]
+    no_repair: bool,
     #[command(flatten)]
     print: PrintArgs,
     #[command(flatten)]
@@ -65,6 +68,15 @@ pub(crate) struct JobArgs {
 }
 
 impl JobArgs {
+    /// Whether a model that is not a closed solid is repaired.
+    fn repair(&self) -> cleave::input::Repair {
+        if self.no_repair {
+            cleave::input::Repair::Refused
+        } else {
+            cleave::input::Repair::Allowed
+        }
+    }
+
     /// The `[search]` settings these flags set; the search's own keep their defaults.
     fn settings(&self) -> SearchSettings {
         SearchSettings {
@@ -241,6 +253,7 @@ pub(crate) fn run_decompose(args: DecomposeArgs) -> anyhow::Result<ExitCode> {
                 force: args.job.force,
                 json: args.json,
                 jobs: args.jobs,
+                repair: args.job.repair(),
             };
             Ok(batch::run(&inputs, &config, &opts))
         }
@@ -287,6 +300,7 @@ fn run_single(
         slicing: None,
         replace: args.job.force,
         max_input_bytes: cleave::input::DEFAULT_MAX_INPUT_BYTES,
+        repair: args.job.repair(),
     };
     let published = pipeline::run(&request, &mut |e| reporter.event(e));
     reporter.clear();

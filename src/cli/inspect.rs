@@ -29,8 +29,15 @@ pub(crate) fn run(args: InspectArgs) -> anyhow::Result<()> {
     let volume = file.mesh.signed_volume();
     let area = file.mesh.area();
     let bbox = file.mesh.aabb();
-    // Overhang and pose need outward normals: use the solid when there is one.
-    let solid = into_solid(file.mesh.clone());
+    // What repair would do, for a surface that is not a closed, oriented solid.
+    let repair = (!(topo.is_closed() && topo.is_oriented()))
+        .then(|| cleave::mesh::repair(&file.mesh).map(|(m, r)| (into_solid(m), r)));
+    // Overhang and pose need outward normals: use the solid when there is one (the
+    // repaired one, as a job would cut).
+    let solid = match &repair {
+        Some(Ok((Ok(m), _))) => Ok(m.clone()),
+        _ => into_solid(file.mesh.clone()),
+    };
     let measured = solid.as_ref().unwrap_or(&file.mesh);
     let overhang = overhang_area(measured, DVec3::Z, &opts.overhang);
     let pose = match &solid {
@@ -58,6 +65,20 @@ pub(crate) fn run(args: InspectArgs) -> anyhow::Result<()> {
             "area_mm2": round(area, 4),
             "volume_mm3": round(volume, 4),
             "overhang_mm2": round(overhang, 4),
+            "repair": match &repair {
+                None => serde_json::Value::Null,
+                Some(Ok((Ok(m), r))) => json!({
+                    "vertices_welded": r.vertices_welded,
+                    "faces_removed": r.faces_removed,
+                    "flipped": r.flipped,
+                    "holes_filled": r.holes_filled,
+                    "filled_area_mm2": round(r.filled_area_mm2, 4),
+                    "shells": r.shells,
+                    "volume_mm3": round(m.signed_volume(), 4),
+                }),
+                Some(Ok((Err(why), _))) => json!({ "error": why.to_string() }),
+                Some(Err(why)) => json!({ "error": why.to_string() }),
+            },
             "best_pose": pose.map(|p| json!({
                 "up": p.up.to_array().map(|x| round(x, 6)),
                 "overhang_mm2": round(p.overhang_mm2, 4),
@@ -104,6 +125,23 @@ pub(crate) fn run(args: InspectArgs) -> anyhow::Result<()> {
             ""
         }
     );
+    match &repair {
+        None => {}
+        Some(Ok((Ok(m), r))) => println!(
+            "  repair      {} holes closed ({:.1} mm²), {} faces removed, {} corners welded, \
+             {} faces turned; {} shell{}, {:.1} mm³",
+            r.holes_filled,
+            r.filled_area_mm2,
+            r.faces_removed,
+            r.vertices_welded,
+            r.flipped,
+            r.shells,
+            if r.shells == 1 { "" } else { "s" },
+            m.signed_volume()
+        ),
+        Some(Ok((Err(why), _))) => println!("  repair      cannot make it a solid: {why}"),
+        Some(Err(why)) => println!("  repair      cannot: {why}"),
+    }
     println!("  overhang    {overhang:.1} mm² as stored (+Z up)");
     match (pose, solid) {
         (Some(p), _) => println!(

@@ -178,6 +178,7 @@ fn slice_new(
         }),
         replace: args.force,
         max_input_bytes: config.max_input_bytes(),
+        repair: config.repair_mode(),
     };
     let published = pipeline::run(&request, &mut |e| reporter.event(e));
     reporter.clear();

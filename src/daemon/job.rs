@@ -148,6 +148,7 @@ pub fn run(
         }),
         replace: true,
         max_input_bytes: config.max_input_bytes(),
+        repair: config.repair_mode(),
     };
     let published = pipeline::run(&request, &mut |e| {
         if let Event::Search(p) = e {

@@ -117,6 +117,9 @@ pub struct SourceFacts {
     pub simplified_closed: bool,
     /// Volume (mm³).
     pub volume_mm3: f64,
+    /// What repair did before the cut, when the file needed it (set by whoever read
+    /// the file: the decomposition only sees the mesh).
+    pub repair: Option<crate::mesh::RepairReport>,
     /// Overhang as given, +Z up (mm²).
     pub overhang_as_given_mm2: f64,
     /// Overhang in its best stable pose (mm²).
@@ -473,6 +476,7 @@ fn prepare(model: &Mesh, config: &DecomposeConfig) -> Result<Prepared, Decompose
         search_fraction: fraction.min(1.0),
         simplified_closed: searched.closed,
         volume_mm3: volume,
+        repair: None,
         overhang_as_given_mm2: crate::printability::overhang_area(
             model,
             DVec3::Z,

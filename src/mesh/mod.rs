@@ -6,6 +6,7 @@
 mod check;
 mod components;
 mod engrave;
+mod repair;
 mod simplify;
 mod split;
 mod stl;
@@ -14,6 +15,7 @@ mod trimesh;
 pub use check::{NotSolid, Topology, TopologyError, check_closed, into_solid, topology};
 pub use components::{connected_components, into_components, solid_components};
 pub use engrave::{EngraveError, FlatRegion, Outline, Recess, Room, engrave, sink};
+pub use repair::{RepairReport, Unrepairable, repair};
 pub use simplify::{Simplified, simplify};
 pub use split::{CapError, Pieces, Plane, Split, SplitError, snap_tolerance, split, split_pieces};
 pub use stl::{

@@ -53,10 +53,53 @@ pub fn assembly_html(record: &Record) -> String {
 // ---------------------------------------------------------------------------------------
 // Sections
 
+/// What repair did, in one line: "2 holes closed (41.3 mm²), 3 faces removed; 1 shell,
+/// 12.3 cm³".
+fn repair_text(rep: &crate::mesh::RepairReport, volume_mm3: f64) -> String {
+    let count =
+        |n: usize, one: &str, many: &str| format!("{n} {}", if n == 1 { one } else { many });
+    let mut done = Vec::new();
+    if rep.holes_filled > 0 {
+        done.push(format!(
+            "{} closed ({} mm²)",
+            count(rep.holes_filled, "hole", "holes"),
+            fixed(rep.filled_area_mm2, 1)
+        ));
+    }
+    if rep.faces_removed > 0 {
+        done.push(format!(
+            "{} removed",
+            count(rep.faces_removed, "face", "faces")
+        ));
+    }
+    if rep.vertices_welded > 0 {
+        done.push(format!(
+            "{} welded",
+            count(rep.vertices_welded, "corner", "corners")
+        ));
+    }
+    if rep.flipped > 0 {
+        done.push(format!(
+            "{} turned over",
+            count(rep.flipped, "face", "faces")
+        ));
+    }
+    format!(
+        "{}; {}, {} cm³",
+        if done.is_empty() {
+            "nothing changed".to_owned()
+        } else {
+            done.join(", ")
+        },
+        count(rep.shells, "shell", "shells"),
+        fixed(volume_mm3 / 1000.0, 1)
+    )
+}
+
 /// (1) The facts a user checks first, and a warning if not every piece is printable.
 fn summary(r: &Record) -> String {
     let mm2 = |x: f64| format!("{} mm²", fixed(x, 1));
-    let rows = [
+    let mut rows = vec![
         ("Source file", escape(&r.source.file)),
         ("Pieces", r.pieces.len().to_string()),
         (
@@ -77,6 +120,15 @@ fn summary(r: &Record) -> String {
             if r.feasible { "yes" } else { "no" }.into(),
         ),
     ];
+    if let Some(repair) = &r.source.repair {
+        rows.insert(
+            1,
+            (
+                "Repaired",
+                escape(&repair_text(repair, r.source.volume_mm3)),
+            ),
+        );
+    }
     let mut out = String::from("<section id=\"summary\">\n<h2>Summary</h2>\n");
     if !r.feasible {
         out.push_str(

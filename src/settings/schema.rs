@@ -38,6 +38,8 @@ pub struct Config {
     pub rescan_seconds: f64,
     /// A larger model file fails at once, unread ([`limits::MAX_INPUT_MB`]; MB).
     pub max_input_mb: u64,
+    /// Repair a model that is not a closed solid, as slicers do (false: refuse it).
+    pub repair: bool,
     /// How each model is decomposed.
     pub search: SearchSettings,
     /// The connectors drilled into every joint (`[connectors]`).
@@ -133,6 +135,7 @@ impl Default for Config {
             // Only a safety net: events find files at once where they work.
             rescan_seconds: 30.0,
             max_input_mb: crate::input::DEFAULT_MAX_INPUT_BYTES >> 20,
+            repair: true,
             search: SearchSettings::default(),
             connectors: ConnectorOptions::default(),
             log: LogSettings::default(),
@@ -342,6 +345,15 @@ impl Config {
     /// Time between full rescans of the inbox.
     pub fn rescan(&self) -> Duration {
         seconds(self.rescan_seconds)
+    }
+
+    /// Whether a model that is not a closed solid is repaired.
+    pub fn repair_mode(&self) -> crate::input::Repair {
+        if self.repair {
+            crate::input::Repair::Allowed
+        } else {
+            crate::input::Repair::Refused
+        }
     }
 
     /// The largest model file read (bytes).

@@ -34,6 +34,8 @@ mod octoprint;
 mod printer;
 /// A simulated Marlin/Klipper/RRF firmware on a real pseudo-terminal, for the printer tests.
 mod printer_sim;
+/// Models that are almost solids: repaired, reported, cut into closed pieces.
+mod repair;
 /// The assembly sheet: pictures, steps, engraved numbers, a real browser.
 mod sheet;
 /// Real PrusaSlicer: `cleave verify`, support saved, failing slicers, drop to printer.

@@ -316,7 +316,7 @@ fn triangulate_region<'a>(
 /// Ear clipping that never fails: takes a valid ear (a convex corner with no other
 /// point inside) when there is one, else the most convex corner, so it always gives
 /// `n − 2` triangles that use every ring edge once. Triangles are wound like `sign`.
-fn clip_ears(pts: &[DVec2], mut ring: Vec<u32>, sign: f64, out: &mut Vec<[u32; 3]>) {
+pub(crate) fn clip_ears(pts: &[DVec2], mut ring: Vec<u32>, sign: f64, out: &mut Vec<[u32; 3]>) {
     let sign = if sign < 0.0 { -1.0 } else { 1.0 };
     let corner = |ring: &[u32], i: usize| {
         let n = ring.len();

@@ -22,6 +22,7 @@ use super::components::solid_components;
 use super::{FaceOrigin, Mesh, connected_components};
 
 pub use cap::CapError;
+pub(crate) use cap::clip_ears;
 pub(crate) use cap::triangulate as triangulate_section;
 
 /// An oriented plane: the points `p` with `normal · (p − point) = 0`.

@@ -129,6 +129,10 @@ pub struct SourceRecord {
     pub overhang_mm2: SourceOverhang,
     /// Triangles of the mesh the search evaluated.
     pub search_triangles: usize,
+    /// What repair did before the cut, when the file was not a closed solid; the
+    /// volume above is the repaired model's.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub repair: Option<crate::mesh::RepairReport>,
 }
 
 /// The uncut model's overhang (mm²).
