@@ -86,7 +86,7 @@ fn check_printers(farm: &[PrinterSettings]) -> usize {
     };
     let mut failed = 0;
     for p in farm {
-        let [x, y, z] = p.build_volume_mm.unwrap_or_default();
+        let [x, y, z] = p.build_volume();
         let label = format!(
             "printer {} ({} {}, {x:.0} × {y:.0} × {z:.0} mm{})",
             p.name,

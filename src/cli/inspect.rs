@@ -67,15 +67,15 @@ pub(crate) fn run(args: InspectArgs) -> anyhow::Result<()> {
             "overhang_mm2": round(overhang, 4),
             "repair": match &repair {
                 None => serde_json::Value::Null,
-                Some(Ok((Ok(m), r))) => json!({
-                    "vertices_welded": r.vertices_welded,
-                    "faces_removed": r.faces_removed,
-                    "flipped": r.flipped,
-                    "holes_filled": r.holes_filled,
-                    "filled_area_mm2": round(r.filled_area_mm2, 4),
-                    "shells": r.shells,
-                    "volume_mm3": round(m.signed_volume(), 4),
-                }),
+                Some(Ok((Ok(m), r))) => {
+                    // The record's keys (`source.repair`), with the repaired volume.
+                    let mut v = serde_json::to_value(cleave::mesh::RepairReport {
+                        filled_area_mm2: round(r.filled_area_mm2, 4),
+                        ..*r
+                    })?;
+                    v["volume_mm3"] = json!(round(m.signed_volume(), 4));
+                    v
+                }
                 Some(Ok((Err(why), _))) => json!({ "error": why.to_string() }),
                 Some(Err(why)) => json!({ "error": why.to_string() }),
             },

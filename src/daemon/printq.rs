@@ -36,13 +36,11 @@ impl Plate {
     /// Reads the plate's G-code to find what it needs; the reason when it is not
     /// G-code that can be printed.
     pub fn read(job: Job) -> Result<Plate, String> {
-        let stats = crate::slicer::gcode_stats_file(&job.input()).map_err(|e| {
-            // The error names the file's path in print/, which means nothing to a user.
-            e.to_string()
-                .split_once(": ")
-                .map(|(_, why)| why.to_owned())
-                .unwrap_or_else(|| e.to_string())
-        })?;
+        // Read without its path: the folder in print/ means nothing to a user.
+        let file =
+            std::fs::File::open(job.input()).map_err(|e| format!("cannot read the G-code: {e}"))?;
+        let stats = crate::slicer::gcode_stats(std::io::BufReader::with_capacity(1 << 16, file))
+            .map_err(|e| e.to_string())?;
         let from_model = job.dir.join(FROM_MODEL).exists();
         Ok(Plate {
             extent_mm: stats.extent_mm.unwrap_or([0.0; 3]),

@@ -76,6 +76,15 @@ pub struct PrinterStatus {
     pub build_volume_mm: [f64; 3],
 }
 
+impl PrinterStatus {
+    /// No plate on it any more.
+    pub fn clear_job(&mut self) {
+        self.job = None;
+        self.progress = None;
+        self.lines = None;
+    }
+}
+
 /// The print queue's part of `status.json`: plates waiting and how prints ended.
 #[derive(Clone, Debug, Default, Serialize)]
 pub struct PrintsStatus {

@@ -86,44 +86,46 @@ pub fn repair(mesh: &Mesh) -> Result<(Mesh, RepairReport), Unrepairable> {
     report.flipped = orient(&mut faces)?;
     let fills = fill_holes(&vertices, &faces);
     let originals = faces.len();
-    let mut hole_of = Vec::new();
-    for (h, fill) in fills.iter().enumerate() {
-        faces.extend(fill);
-        hole_of.extend(std::iter::repeat_n(h, fill.len()));
-    }
+    let sizes: Vec<usize> = fills.iter().map(Vec::len).collect();
+    faces.extend(fills.into_iter().flatten());
+    let area: Vec<f64> = faces
+        .iter()
+        .map(|t| {
+            let [a, b, c] = t.map(|i| vertices[i as usize]);
+            (b - a).cross(c - a).length() / 2.0
+        })
+        .collect();
     // Closing a stray patch (faces that hung on to the rest only through what was
     // missing) gives a shell with no room inside: a fragment, not part of the model.
     let (shell_of, shells) = shells(&faces);
     let mut volume = vec![0.0; shells];
-    let mut area = vec![0.0; shells];
+    let mut shell_area = vec![0.0; shells];
     let mut filled = vec![false; shells];
     for (f, t) in faces.iter().enumerate() {
         let [a, b, c] = t.map(|i| vertices[i as usize]);
         volume[shell_of[f]] += a.dot(b.cross(c)) / 6.0;
-        area[shell_of[f]] += (b - a).cross(c - a).length() / 2.0;
+        shell_area[shell_of[f]] += area[f];
         filled[shell_of[f]] |= f >= originals;
     }
     let fragment: Vec<bool> = (0..shells)
-        .map(|s| filled[s] && volume[s].abs() < FLAT * area[s].powf(1.5))
+        .map(|s| filled[s] && volume[s].abs() < FLAT * shell_area[s].powf(1.5))
         .collect();
-    let mut kept_holes = vec![false; fills.len()];
-    let mut kept = Vec::with_capacity(faces.len());
-    for (f, t) in faces.into_iter().enumerate() {
-        if fragment[shell_of[f]] {
-            if f < originals {
-                report.faces_removed += 1;
-            }
-            continue;
+    // A hole's faces are one region, so they are all in one shell.
+    let mut start = originals;
+    for size in sizes {
+        if !fragment[shell_of[start]] {
+            report.holes_filled += 1;
+            report.filled_area_mm2 += area[start..start + size].iter().sum::<f64>();
         }
-        if f >= originals {
-            let h = hole_of[f - originals];
-            kept_holes[h] = true;
-            let [a, b, c] = t.map(|i| vertices[i as usize]);
-            report.filled_area_mm2 += (b - a).cross(c - a).length() / 2.0;
-        }
-        kept.push(t);
+        start += size;
     }
-    report.holes_filled = kept_holes.iter().filter(|&&k| k).count();
+    report.faces_removed += (0..originals).filter(|&f| fragment[shell_of[f]]).count();
+    let kept: Vec<[u32; 3]> = faces
+        .into_iter()
+        .zip(&shell_of)
+        .filter(|(_, s)| !fragment[**s])
+        .map(|(t, _)| t)
+        .collect();
     let (vertices, faces) = if fragment.contains(&true) {
         compact(vertices, kept)
     } else {

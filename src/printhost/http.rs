@@ -77,18 +77,8 @@ impl Http {
         path: &str,
         what: &'static str,
     ) -> Result<Option<Value>, HostError> {
-        let mut wait = BACKOFF;
-        let mut attempt = 1;
-        loop {
-            match self.send(self.request(Method::GET, path), what).await {
-                Err(e) if e.is_unreachable() && attempt < ATTEMPTS => {
-                    tokio::time::sleep(wait).await;
-                    wait *= 2;
-                    attempt += 1;
-                }
-                other => return other,
-            }
-        }
+        self.send_retrying(|| Ok(self.request(Method::GET, path)), what)
+            .await
     }
 
     /// POST `body` as JSON to `path`, once: a start or a cancel is not repeated blindly.
@@ -111,9 +101,8 @@ impl Http {
         bytes: &[u8],
         fields: &[(&'static str, &'static str)],
     ) -> Result<Option<Value>, HostError> {
-        let mut wait = BACKOFF;
-        let mut attempt = 1;
-        loop {
+        let request = || {
+            // A form is consumed by its request: each attempt builds its own.
             let part = reqwest::multipart::Part::bytes(bytes.to_vec())
                 .file_name(name.to_owned())
                 .mime_str("application/octet-stream")
@@ -122,12 +111,26 @@ impl Http {
                     what: "the upload",
                     reason: e.to_string(),
                 })?;
-            let mut form = reqwest::multipart::Form::new().part("file", part);
-            for (k, v) in fields {
-                form = form.text(*k, *v);
-            }
-            let request = self.request(Method::POST, path).multipart(form);
-            match self.send(request, "the upload").await {
+            let form = fields.iter().fold(
+                reqwest::multipart::Form::new().part("file", part),
+                |form, (k, v)| form.text(*k, *v),
+            );
+            Ok(self.request(Method::POST, path).multipart(form))
+        };
+        self.send_retrying(request, "the upload").await
+    }
+
+    /// Sends what `request` builds, and again (up to [`ATTEMPTS`] in all, waiting
+    /// longer each time) while the host does not answer.
+    async fn send_retrying(
+        &self,
+        request: impl Fn() -> Result<RequestBuilder, HostError>,
+        what: &'static str,
+    ) -> Result<Option<Value>, HostError> {
+        let mut wait = BACKOFF;
+        let mut attempt = 1;
+        loop {
+            match self.send(request()?, what).await {
                 Err(e) if e.is_unreachable() && attempt < ATTEMPTS => {
                     tokio::time::sleep(wait).await;
                     wait *= 2;

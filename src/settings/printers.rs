@@ -142,6 +142,13 @@ impl PrinterSettings {
         }))
     }
 
+    /// What it can print (mm). [`Config::farm`] fills `build_volume_mm` in; a printer
+    /// taken from elsewhere falls back to the daemon's default volume.
+    pub fn build_volume(&self) -> [f64; 3] {
+        self.build_volume_mm
+            .unwrap_or(super::schema::DEFAULT_BUILD_VOLUME_MM)
+    }
+
     /// Where it is: the port or the host's address.
     pub fn address(&self) -> String {
         match self.kind {

@@ -97,8 +97,7 @@ fn spawn_for_the_binary(mut command: Command) -> Child {
 fn wait_ready(url: &str, key: Option<&str>, child: &mut Child, log: &Path) {
     let start = Instant::now();
     loop {
-        let mut request = ureq_like_get(url, key);
-        if request.as_mut().is_ok_and(|status| *status == 200) {
+        if get_status(url, key).is_ok_and(|status| status == 200) {
             return;
         }
         if let Ok(Some(status)) = child.try_wait() {
@@ -118,7 +117,7 @@ fn wait_ready(url: &str, key: Option<&str>, child: &mut Child, log: &Path) {
 
 /// The status of a plain HTTP/1.0 GET (no client crate in the tests: the library's
 /// own client is what is under test).
-pub(crate) fn ureq_like_get(url: &str, key: Option<&str>) -> std::io::Result<u16> {
+pub(crate) fn get_status(url: &str, key: Option<&str>) -> std::io::Result<u16> {
     http_request("GET", url, key, None).map(|(status, _)| status)
 }
 

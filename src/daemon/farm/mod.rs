@@ -101,8 +101,7 @@ pub fn start(
                         if let Some(i) = at {
                             bed_in_use[i] = true;
                             // Given before the print now on the bed: only a new one counts.
-                            let _ = std::fs::remove_file(folders.bed_cleared(&printers[i].name));
-                            let _ = std::fs::remove_file(folders.bed_cleared_any());
+                            drop_bed_confirmation(&folders, &printers[i].name, printers.len() == 1);
                         }
                     }
                 }
@@ -131,6 +130,15 @@ pub fn start(
     Ok(Farm { events })
 }
 
+/// Removes a bed-cleared confirmation for printer `name` (the plain `bed-cleared` too
+/// in a farm of one, where it counts as the printer's).
+pub(super) fn drop_bed_confirmation(folders: &Folders, name: &str, single: bool) {
+    let _ = std::fs::remove_file(folders.bed_cleared(name));
+    if single {
+        let _ = std::fs::remove_file(folders.bed_cleared_any());
+    }
+}
+
 /// Fails a plate an earlier run sent to a printer that cannot be asked about it.
 fn interrupted(
     folders: &Folders,
@@ -145,9 +153,22 @@ fn interrupted(
         "the daemon stopped while this was printing{on}; the print may be partly done, so it \
          is not sent again on its own. Clear the bed and drop the file in again to reprint it."
     );
-    file_failure(folders, &job.input(), &job.name, &reason)?;
-    std::fs::remove_dir_all(&job.dir).map_err(super::folders::at(&job.dir))?;
     warn!(file = %job.name, printer = printer.unwrap_or("?"), "interrupted print not resent");
+    fail_plate(folders, status, job, printer, reason)
+}
+
+/// Moves a plate's file to `failed/` beside its reason and records it. Its folder in
+/// `print/` goes only once the file is out of it: after a failed move the file stays
+/// where the next start looks at it again.
+pub(super) fn fail_plate(
+    folders: &Folders,
+    status: &Mutex<Status>,
+    job: &Job,
+    printer: Option<&str>,
+    reason: String,
+) -> Result<(), FolderError> {
+    let moved = file_failure(folders, &job.input(), &job.name, &reason)
+        .and_then(|_| std::fs::remove_dir_all(&job.dir).map_err(super::folders::at(&job.dir)));
     if let Ok(mut s) = status.lock() {
         s.print_failed(PrintFailed {
             file: job.name.clone(),
@@ -155,7 +176,7 @@ fn interrupted(
             reason,
         });
     }
-    Ok(())
+    moved
 }
 
 /// The status entry of a printer before its task has said anything.
@@ -165,20 +186,14 @@ fn printer_status(p: &PrinterSettings) -> PrinterStatus {
         kind: p.kind.name(),
         address: p.address(),
         state: "starting",
-        build_volume_mm: p
-            .build_volume_mm
-            .unwrap_or(crate::settings::DEFAULT_BUILD_VOLUME_MM),
+        build_volume_mm: p.build_volume(),
         ..PrinterStatus::default()
     }
 }
 
 /// Whether printer `p` takes `plate` at all (free or not).
 fn takes(p: &PrinterSettings, plate: &Plate) -> bool {
-    (!plate.from_model || p.auto_print)
-        && plate.fits(
-            p.build_volume_mm
-                .unwrap_or(crate::settings::DEFAULT_BUILD_VOLUME_MM),
-        )
+    (!plate.from_model || p.auto_print) && plate.fits(p.build_volume())
 }
 
 /// Owns the queue: hands each plate to the first free printer that takes it.
@@ -254,7 +269,7 @@ fn placeable(printers: &[PrinterSettings], plate: Plate) -> Result<Plate, String
     let volumes: Vec<String> = candidates
         .iter()
         .map(|p| {
-            let [x, y, z] = p.build_volume_mm.unwrap_or_default();
+            let [x, y, z] = p.build_volume();
             format!("{} {x:.0} × {y:.0} × {z:.0} mm", p.name)
         })
         .collect();
@@ -269,15 +284,7 @@ fn placeable(printers: &[PrinterSettings], plate: Plate) -> Result<Plate, String
 fn unprintable(folders: &Folders, status: &Mutex<Status>, job: &Job, reason: &str) {
     let reason = format!("cannot be printed: {reason}");
     warn!(file = %job.name, reason = %reason, "print failed");
-    if let Err(e) = file_failure(folders, &job.input(), &job.name, &reason) {
+    if let Err(e) = fail_plate(folders, status, job, None, reason) {
         warn!(file = %job.name, "cannot move it to failed/: {e}");
-    }
-    let _ = std::fs::remove_dir_all(&job.dir);
-    if let Ok(mut s) = status.lock() {
-        s.print_failed(PrintFailed {
-            file: job.name.clone(),
-            printer: None,
-            reason,
-        });
     }
 }

@@ -8,12 +8,11 @@ use std::time::{Duration, Instant};
 use tokio::sync::mpsc;
 use tracing::{info, warn};
 
-use super::{Assignment, FarmEvent};
-use crate::daemon::claim::file_failure;
+use super::{Assignment, FarmEvent, drop_bed_confirmation, fail_plate};
 use crate::daemon::folders::{Folders, move_into};
 use crate::daemon::metrics::Metrics;
 use crate::daemon::printq::{self, Dispatch, Plate};
-use crate::daemon::status::{PrintFailed, Printed, PrinterStatus, Status};
+use crate::daemon::status::{Printed, PrinterStatus, Status};
 use crate::printer::transport::{self, TransportError};
 use crate::printer::{Event, Host};
 use crate::printhost::{HostJob, PrintHost, Readiness};
@@ -105,9 +104,7 @@ pub(super) async fn run(mut st: Station) {
         st.set(|p| {
             p.state = "idle";
             p.reason = None;
-            p.job = None;
-            p.progress = None;
-            p.lines = None;
+            p.clear_job();
         });
         let _ = st.events.send(FarmEvent::Free(st.index));
         let assignment = tokio::select! {
@@ -123,9 +120,10 @@ pub(super) async fn run(mut st: Station) {
             p.progress = Some(0.0);
         });
         info!(file = %plate.job.name, printer = %st.settings.name, "printing");
-        let outcome = match &host {
-            None => st.print_serial(&plate).await,
-            Some(host) => st.print_on_host(host, &plate).await,
+        let outcome = match (std::fs::read(plate.job.input()), &host) {
+            (Err(e), _) => Outcome::Failed(format!("cannot read the file: {e}")),
+            (Ok(bytes), None) => st.print_serial(&plate, &bytes).await,
+            (Ok(bytes), Some(host)) => st.print_on_host(host, &plate, &bytes).await,
         };
         st.settle(plate, outcome, &mut retry).await;
     }
@@ -193,12 +191,8 @@ impl Station {
     }
 
     /// Streams the plate over the serial port.
-    async fn print_serial(&self, plate: &Plate) -> Outcome {
-        let bytes = match std::fs::read(plate.job.input()) {
-            Ok(b) => b,
-            Err(e) => return Outcome::Failed(format!("cannot read the file: {e}")),
-        };
-        let text = String::from_utf8_lossy(&bytes).into_owned();
+    async fn print_serial(&self, plate: &Plate, bytes: &[u8]) -> Outcome {
+        let text = String::from_utf8_lossy(bytes);
         if let Err(e) = printq::mark_started(&plate.job, &Dispatch::now(self.name(), None)) {
             return Outcome::NotStarted(e.to_string());
         }
@@ -231,11 +225,7 @@ impl Station {
     }
 
     /// Uploads the plate to the host, starts it there and follows it to its end.
-    async fn print_on_host(&self, host: &PrintHost, plate: &Plate) -> Outcome {
-        let bytes = match std::fs::read(plate.job.input()) {
-            Ok(b) => b,
-            Err(e) => return Outcome::Failed(format!("cannot read the file: {e}")),
-        };
+    async fn print_on_host(&self, host: &PrintHost, plate: &Plate, bytes: &[u8]) -> Outcome {
         // The job id makes the name unique on the host, so what the host says of this
         // name is about this plate.
         let upload = format!("{}-{}", plate.job.id, plate.job.name);
@@ -243,7 +233,7 @@ impl Station {
         if let Err(e) = printq::mark_started(&plate.job, &dispatch) {
             return Outcome::NotStarted(e.to_string());
         }
-        if let Err(e) = host.upload(&upload, &bytes).await {
+        if let Err(e) = host.upload(&upload, bytes).await {
             return Outcome::NotStarted(format!("upload failed: {e}"));
         }
         let started = Instant::now();
@@ -271,8 +261,7 @@ impl Station {
         self.set(|p| {
             p.state = "offline";
             p.reason = Some(reason.clone());
-            p.job = None;
-            p.progress = None;
+            p.clear_job();
         });
         let _ = self.events.send(FarmEvent::Returned(self.index, plate));
         tokio::time::sleep(*retry).await;
@@ -303,29 +292,14 @@ impl Station {
             Outcome::Failed(reason) | Outcome::NotStarted(reason) => {
                 let reason = format!("on printer {name}: {reason}");
                 warn!(file = %job.name, reason = %reason, "print failed");
-                if let Err(e) = file_failure(&self.folders, &job.input(), &job.name, &reason) {
+                if let Err(e) = fail_plate(&self.folders, &self.status, job, Some(&name), reason) {
                     warn!(file = %job.name, "cannot move it to failed/: {e}");
-                }
-                let _ = std::fs::remove_dir_all(&job.dir);
-                if let Ok(mut s) = self.status.lock() {
-                    s.print_failed(PrintFailed {
-                        file: job.name.clone(),
-                        printer: Some(name),
-                        reason,
-                    });
                 }
             }
         }
-        self.set(|p| {
-            p.job = None;
-            p.progress = None;
-            p.lines = None;
-        });
+        self.set(PrinterStatus::clear_job);
         // A confirmation given while this plate printed is not one for the bed it left.
-        let _ = std::fs::remove_file(self.folders.bed_cleared(self.name()));
-        if self.single {
-            let _ = std::fs::remove_file(self.folders.bed_cleared_any());
-        }
+        drop_bed_confirmation(&self.folders, self.name(), self.single);
         self.bed_in_use = self.settings.confirm_bed_clear;
     }
 }
