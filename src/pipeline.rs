@@ -228,7 +228,8 @@ pub fn run(
         Source::Bytes { bytes, .. } => bytes.into(),
     };
     let config = (request.configure)(&bytes);
-    let model = parse_model_with(&bytes, request.repair)?;
+    let file_name = request.source.path().file_name().unwrap_or_default();
+    let model = parse_model_with(&bytes, &file_name.to_string_lossy(), request.repair)?;
     drop(bytes);
     let mesh = model.mesh;
 

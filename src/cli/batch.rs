@@ -28,6 +28,27 @@ use super::round;
 pub(crate) struct Input {
     pub path: PathBuf,
     pub name: String,
+    /// One model of a 3MF that places several, as a file of its own.
+    pub split: Option<Split>,
+}
+
+/// A model taken out of a file that holds several.
+#[derive(Debug)]
+pub(crate) struct Split {
+    /// The name it is recorded under (`<file>-<object>.3mf`).
+    pub file_name: String,
+    /// A 3MF file holding it alone.
+    pub bytes: Vec<u8>,
+}
+
+impl Input {
+    /// How report lines name it: the file, and the object for a split one.
+    fn label(&self) -> String {
+        match &self.split {
+            None => self.path.display().to_string(),
+            Some(split) => format!("{} ({})", self.path.display(), split.file_name),
+        }
+    }
 }
 
 /// Turns the command line's paths into the models to run, in order: a folder stands
@@ -42,14 +63,63 @@ pub(crate) fn collect_inputs(paths: &[PathBuf]) -> anyhow::Result<Vec<Input>> {
         if path.is_dir() {
             let found = models_in(path)?;
             if found.is_empty() {
-                anyhow::bail!("{}: no STL files (*.stl) in this folder", path.display());
+                anyhow::bail!(
+                    "{}: no model files (*.stl, *.obj, *.3mf) in this folder",
+                    path.display()
+                );
             }
             models.extend(found);
         } else {
             models.push(path.clone());
         }
     }
-    Ok(name_inputs(models))
+    Ok(name_inputs(
+        models.into_iter().flat_map(split_file).collect(),
+    ))
+}
+
+/// A file as the models it holds: itself, or one entry per model of a 3MF whose build
+/// places several apart. A file that cannot be read or split stays one entry, and
+/// fails with its reason when it runs.
+fn split_file(path: PathBuf) -> Vec<(PathBuf, String, Option<Split>)> {
+    let stem = result_name_of(&path);
+    let name = path
+        .file_name()
+        .unwrap_or_default()
+        .to_string_lossy()
+        .into_owned();
+    let models = is_3mf(&path)
+        .then(|| cleave::input::read_bytes(&path, cleave::input::DEFAULT_MAX_INPUT_BYTES).ok())
+        .flatten()
+        .and_then(|bytes| cleave::input::split_models(&bytes, &name).ok().flatten());
+    match models {
+        None => vec![(path, stem, None)],
+        Some(models) => models
+            .into_iter()
+            .map(|m| {
+                let stem = format!("{stem}-{}", m.name);
+                let split = Split {
+                    file_name: format!("{stem}.3mf"),
+                    bytes: m.bytes,
+                };
+                (path.clone(), cleave::names::result_name(&stem), Some(split))
+            })
+            .collect(),
+    }
+}
+
+/// Whether the file is a zip (a 3MF, whatever its name says), by its first bytes.
+fn is_3mf(path: &Path) -> bool {
+    let mut magic = [0u8; 4];
+    std::fs::File::open(path)
+        .and_then(|mut f| std::io::Read::read_exact(&mut f, &mut magic))
+        .is_ok()
+        && &magic == b"PK\x03\x04"
+}
+
+/// Whether `path` is one file that holds several models (a batch of its own).
+pub(crate) fn holds_several(path: &Path) -> bool {
+    split_file(path.to_path_buf()).len() > 1
 }
 
 fn models_in(dir: &Path) -> anyhow::Result<Vec<PathBuf>> {
@@ -66,7 +136,8 @@ fn models_in(dir: &Path) -> anyhow::Result<Vec<PathBuf>> {
     Ok(found)
 }
 
-/// Whether a file found in a folder is a model: `*.stl` in any letter case, and neither
+/// Whether a file found in a folder is a model: `*.stl`, `*.obj` or `*.3mf` in any
+/// letter case, and neither
 /// hidden (`.x.stl`) nor a temporary name a download or an editor leaves behind
 /// (`~x.stl`, `*.part`, `*.tmp`, `*.crdownload`), which may still be growing.
 fn is_model_name(name: &str) -> bool {
@@ -75,7 +146,7 @@ fn is_model_name(name: &str) -> bool {
         || [".part", ".tmp", ".crdownload"]
             .iter()
             .any(|s| lower.ends_with(s));
-    !name.starts_with('.') && !temporary && lower.ends_with(".stl")
+    !name.starts_with('.') && !temporary && cleave::input::has_model_extension(name)
 }
 
 /// Gives every model a result folder of its own: its file stem, or, for a stem an
@@ -85,14 +156,12 @@ fn is_model_name(name: &str) -> bool {
 /// file system, and a suffixed name never takes another input's own stem, so each
 /// model's folder is the same on every run with the same inputs (and a rerun finds its
 /// earlier results rather than writing `-3`).
-fn name_inputs(paths: Vec<PathBuf>) -> Vec<Input> {
-    let stems: Vec<String> = paths.iter().map(|p| result_name_of(p)).collect();
-    let own: HashSet<String> = stems.iter().map(|s| s.to_lowercase()).collect();
+fn name_inputs(files: Vec<(PathBuf, String, Option<Split>)>) -> Vec<Input> {
+    let own: HashSet<String> = files.iter().map(|(_, s, _)| s.to_lowercase()).collect();
     let mut used = HashSet::new();
-    paths
+    files
         .into_iter()
-        .zip(stems)
-        .map(|(path, stem)| {
+        .map(|(path, stem, split)| {
             let mut name = stem.clone();
             let mut k = 2;
             while used.contains(&name.to_lowercase())
@@ -102,7 +171,7 @@ fn name_inputs(paths: Vec<PathBuf>) -> Vec<Input> {
                 k += 1;
             }
             used.insert(name.to_lowercase());
-            Input { path, name }
+            Input { path, name, split }
         })
         .collect()
 }
@@ -174,7 +243,7 @@ pub(crate) fn run(inputs: &[Input], config: &DecomposeConfig, opts: &BatchOption
         drop(tx);
         let mut reporters: Vec<Reporter> = inputs
             .iter()
-            .map(|input| Reporter::new(input.path.display().to_string(), opts.json))
+            .map(|input| Reporter::new(input.label(), opts.json))
             .collect();
         for event in rx {
             match event {
@@ -185,9 +254,9 @@ pub(crate) fn run(inputs: &[Input], config: &DecomposeConfig, opts: &BatchOption
                     }
                     failed += usize::from(outcome.is_err());
                     let line = if opts.json {
-                        json_line(&inputs[i].path, &outcome)
+                        json_line(&inputs[i].label(), &outcome)
                     } else {
-                        text_line(&inputs[i].path, &outcome)
+                        text_line(&inputs[i].label(), &outcome)
                     };
                     say(&line);
                 }
@@ -229,7 +298,13 @@ fn run_one(
 ) -> Result<Done, String> {
     let start = Instant::now();
     let request = Request {
-        source: Source::File(&input.path),
+        source: match &input.split {
+            None => Source::File(&input.path),
+            Some(split) => Source::Bytes {
+                name: &split.file_name,
+                bytes: &split.bytes,
+            },
+        },
         out: &opts.out,
         name: &input.name,
         configure: &|_| *config,
@@ -250,11 +325,11 @@ fn run_one(
     })
 }
 
-fn text_line(path: &Path, outcome: &Result<Done, String>) -> String {
+fn text_line(label: &str, outcome: &Result<Done, String>) -> String {
     match outcome {
         Ok(d) => format!(
             "ok  {} → {}  ({} cut{}, {} piece{}, overhang {:.0} → {:.0} mm², {:.1} s)",
-            path.display(),
+            label,
             d.dir.display(),
             d.cuts,
             plural(d.cuts),
@@ -264,12 +339,12 @@ fn text_line(path: &Path, outcome: &Result<Done, String>) -> String {
             d.overhang_after_mm2,
             d.wall_s
         ),
-        Err(reason) => format!("FAIL {}: {}", path.display(), one_line(reason)),
+        Err(reason) => format!("FAIL {label}: {}", one_line(reason)),
     }
 }
 
-fn json_line(path: &Path, outcome: &Result<Done, String>) -> String {
-    let model = path.display().to_string();
+fn json_line(label: &str, outcome: &Result<Done, String>) -> String {
+    let model = label.to_owned();
     match outcome {
         Ok(d) => json!({
             "model": model,
@@ -308,8 +383,10 @@ mod tests {
     use super::*;
 
     #[test]
-    fn only_visible_finished_stl_files_are_models() {
-        for name in ["a.stl", "B.STL", "c.Stl", "d e.stl"] {
+    fn only_visible_finished_model_files_are_models() {
+        for name in [
+            "a.stl", "B.STL", "c.Stl", "d e.stl", "a.obj", "A.OBJ", "b.3mf", "B.3MF",
+        ] {
             assert!(is_model_name(name), "{name}");
         }
         for name in [
@@ -319,8 +396,10 @@ mod tests {
             "a.stl.tmp",
             "a.stl.crdownload",
             "a.STL.PART",
-            "a.obj",
+            "a.3mf.part",
+            "a.objx",
             "stl",
+            ".3mf",
             "a.stl.txt",
         ] {
             assert!(!is_model_name(name), "{name}");
@@ -328,10 +407,15 @@ mod tests {
     }
 
     fn names(paths: &[&str]) -> Vec<String> {
-        name_inputs(paths.iter().map(PathBuf::from).collect())
-            .into_iter()
-            .map(|i| i.name)
-            .collect()
+        name_inputs(
+            paths
+                .iter()
+                .map(|p| (PathBuf::from(p), result_name_of(Path::new(p)), None))
+                .collect(),
+        )
+        .into_iter()
+        .map(|i| i.name)
+        .collect()
     }
 
     #[test]

@@ -232,7 +232,8 @@ pub(crate) fn load(model: Option<&Path>) -> anyhow::Result<(Mesh, PathBuf)> {
     match model {
         Some(path) => Ok((load_solid(path)?.mesh, path.to_path_buf())),
         None => {
-            let model = parse_model(SAMPLE).context("the bundled sample is damaged")?;
+            let model =
+                parse_model(SAMPLE, SAMPLE_NAME).context("the bundled sample is damaged")?;
             Ok((model.mesh, PathBuf::from(SAMPLE_NAME)))
         }
     }
@@ -245,7 +246,9 @@ pub(crate) fn run_decompose(args: DecomposeArgs) -> anyhow::Result<ExitCode> {
     let config = search_config(&args)?;
     match args.models.as_slice() {
         [] => run_single(&args, config, None).map(|()| ExitCode::SUCCESS),
-        [one] if !one.is_dir() => run_single(&args, config, Some(one)).map(|()| ExitCode::SUCCESS),
+        [one] if !one.is_dir() && !batch::holds_several(one) => {
+            run_single(&args, config, Some(one)).map(|()| ExitCode::SUCCESS)
+        }
         paths => {
             let inputs = batch::collect_inputs(paths)?;
             let opts = BatchOptions {

@@ -2,8 +2,11 @@
 
 use std::path::PathBuf;
 
+use anyhow::Context;
+
 use clap::Args;
-use cleave::mesh::{StlFormat, into_solid, read_stl, topology};
+use cleave::input::{DEFAULT_MAX_INPUT_BYTES, Format, read_bytes, read_surface};
+use cleave::mesh::{StlFormat, into_solid, topology};
 use cleave::printability::{best_pose, overhang_area};
 use glam::DVec3;
 use serde_json::json;
@@ -13,7 +16,7 @@ use super::{PrintArgs, print_json, round};
 /// Arguments of `cleave inspect`.
 #[derive(Args)]
 pub(crate) struct InspectArgs {
-    /// The STL file (binary or ASCII).
+    /// The model file (STL, OBJ or 3MF).
     model: PathBuf,
     /// Print JSON instead of text.
     #[arg(long)]
@@ -24,7 +27,10 @@ pub(crate) struct InspectArgs {
 
 pub(crate) fn run(args: InspectArgs) -> anyhow::Result<()> {
     let opts = args.print.pose_options();
-    let file = read_stl(&args.model)?;
+    let name = args.model.file_name().unwrap_or_default().to_string_lossy();
+    let file = read_bytes(&args.model, DEFAULT_MAX_INPUT_BYTES)
+        .and_then(|bytes| read_surface(&bytes, &name))
+        .with_context(|| args.model.display().to_string())?;
     let topo = topology(&file.mesh);
     let volume = file.mesh.signed_volume();
     let area = file.mesh.area();
@@ -51,7 +57,12 @@ pub(crate) fn run(args: InspectArgs) -> anyhow::Result<()> {
         let size = bbox.map(|b| b.size().to_array()).unwrap_or_default();
         return print_json(&json!({
             "file": args.model.display().to_string(),
-            "format": match file.format { StlFormat::Binary => "binary", StlFormat::Ascii => "ascii" },
+            "format": match file.format {
+                Format::Stl(StlFormat::Binary) => "binary",
+                Format::Stl(StlFormat::Ascii) => "ascii",
+                Format::Obj => "obj",
+                Format::ThreeMf => "3mf",
+            },
             "triangles": file.mesh.face_count(),
             "vertices": file.mesh.vertices().len(),
             "degenerate_dropped": file.degenerate_dropped,
@@ -89,11 +100,7 @@ pub(crate) fn run(args: InspectArgs) -> anyhow::Result<()> {
     }
 
     let yes = |b: bool| if b { "yes" } else { "no" };
-    let format = match file.format {
-        StlFormat::Binary => "binary",
-        StlFormat::Ascii => "ASCII",
-    };
-    println!("{}  ({format} STL)", args.model.display());
+    println!("{}  ({})", args.model.display(), file.format.name());
     println!("  triangles   {}", file.mesh.face_count());
     println!("  vertices    {}", file.mesh.vertices().len());
     if file.degenerate_dropped > 0 {

@@ -11,7 +11,7 @@ use std::time::{Duration, Instant, SystemTime};
 /// What a name in the inbox is.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Kind {
-    /// A model to process (`.stl`, any letter case).
+    /// A model to process (`.stl`, `.obj`, `.3mf`, any letter case).
     Model,
     /// G-code for the print queue (`.gcode`, `.gco`, any letter case).
     Gcode,
@@ -30,7 +30,7 @@ pub fn classify(name: &str) -> Kind {
         || temporary.iter().any(|t| lower.ends_with(t))
     {
         Kind::Ignored
-    } else if lower.ends_with(".stl") && lower.len() > 4 {
+    } else if crate::input::has_model_extension(name) {
         Kind::Model
     } else if (lower.ends_with(".gcode") && lower.len() > 6)
         || (lower.ends_with(".gco") && lower.len() > 4)
@@ -128,15 +128,24 @@ mod tests {
 
     #[test]
     fn names_are_sorted_into_models_rejects_and_ignored() {
-        for name in ["bunny.stl", "BUNNY.STL", "a.Stl", "x y.stl"] {
+        for name in [
+            "bunny.stl",
+            "BUNNY.STL",
+            "a.Stl",
+            "x y.stl",
+            "model.obj",
+            "M.OBJ",
+            "benchy.3mf",
+            "B.3MF",
+        ] {
             assert_eq!(classify(name), Kind::Model, "{name}");
         }
         for name in ["part.gcode", "PART.GCO"] {
             assert_eq!(classify(name), Kind::Gcode, "{name}");
         }
         for name in [
-            "model.obj",
             "notes.txt",
+            "3mf",
             "stl",
             "model.stl.zip",
             "README",

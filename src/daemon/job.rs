@@ -18,6 +18,7 @@
 //! | `.published`, `out/` empty          | published                   | finish             |
 //! | nothing of the above                | nothing left to do          | remove the folder  |
 
+use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -52,6 +53,14 @@ pub enum Outcome {
         reason: String,
         /// Where the input went.
         moved_to: PathBuf,
+    },
+    /// A 3MF that places several separate models: each is now a file of its own in
+    /// the inbox, to be taken as a job of its own; the original is in `done/`.
+    Split {
+        /// The files written to the inbox, in build order.
+        models: Vec<String>,
+        /// Where the original went.
+        original: PathBuf,
     },
 }
 
@@ -130,6 +139,10 @@ pub fn run(
         };
         removed.map_err(at(&leftover))?;
     }
+    if let Some(models) = split_into_inbox(folders, job, config)? {
+        let original = finish(folders, job)?;
+        return Ok(Outcome::Split { models, original });
+    }
     let name = job.result_name();
     let input = job.input();
     let slicer = config
@@ -188,6 +201,37 @@ pub fn run(
         slicing: published.slicing,
         prints,
     }))
+}
+
+/// Writes each model of a 3MF that places several into the inbox as
+/// `<file>-<object>.3mf`, and returns their names; `None` for an input that holds one
+/// model, or that cannot be read or split (the pipeline then says why).
+///
+/// A file already there is left as it is, so a job redone after a crash writes only
+/// what is missing.
+fn split_into_inbox(
+    folders: &Folders,
+    job: &Job,
+    config: &Config,
+) -> Result<Option<Vec<String>>, JobError> {
+    let input = job.input();
+    let split = crate::input::read_bytes(&input, config.max_input_bytes())
+        .ok()
+        .and_then(|bytes| crate::input::split_models(&bytes, &job.name).ok().flatten());
+    let Some(models) = split else {
+        return Ok(None);
+    };
+    let mut names = Vec::with_capacity(models.len());
+    for model in models {
+        let name = format!("{}-{}.3mf", job.model(), model.name);
+        let path = folders.inbox.join(&name);
+        if !path.exists() {
+            crate::atomic::write_with(&path, |f| f.write_all(&model.bytes)).map_err(at(&path))?;
+        }
+        names.push(name);
+    }
+    crash_point("split");
+    Ok(Some(names))
 }
 
 /// Ends a claimed job as failed: the input to `failed/` beside its reason, the work

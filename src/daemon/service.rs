@@ -321,7 +321,7 @@ fn take(
                 .map(|e| format!(".{}", e.to_string_lossy()))
                 .unwrap_or_else(|| "no extension".to_owned());
             reject(format!(
-                "not an STL file ({ext}); cleave takes .stl files (and .gcode for the printer)"
+                "not a model file ({ext}); cleave takes .stl, .obj and .3mf files (and .gcode for the printer)"
             ));
         }
         Kind::Ignored => {}
@@ -410,6 +410,12 @@ fn report(
                 "done"
             );
             s.finish(&job.id, &job.name, &d);
+            None
+        }
+        Ok(Outcome::Split { models, original }) => {
+            attempts.remove(&job.id);
+            info!(job = %job.id, file = %job.name, models = %models.join(", "), original = %original.display(), "split: each model is now a file of its own in the inbox");
+            s.split(&job.id);
             None
         }
         Ok(Outcome::Failed { reason, moved_to }) => {

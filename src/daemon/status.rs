@@ -320,6 +320,11 @@ impl Status {
         self.totals.done += 1;
     }
 
+    /// A job's file was split into one file per model, which run as jobs of their own.
+    pub fn split(&mut self, job: &str) {
+        self.forget(job);
+    }
+
     /// A job could not be ended and stays in `work/` (see [`SetAside`]).
     pub fn set_aside(&mut self, job: &str, file: &str, state: &'static str, reason: &str) {
         self.forget(job);

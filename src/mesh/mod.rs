@@ -1,4 +1,4 @@
-//! Owns the indexed triangle mesh: STL input and output, validation, plane split with
+//! Owns the indexed triangle mesh: STL, OBJ and 3MF input, STL and 3MF output, validation, plane split with
 //! capping, connected components and simplification.
 //!
 //! Knows nothing of printing or of the search.
@@ -6,15 +6,18 @@
 mod check;
 mod components;
 mod engrave;
+mod obj;
 mod repair;
 mod simplify;
 mod split;
 mod stl;
+pub mod threemf;
 mod trimesh;
 
 pub use check::{NotSolid, Topology, TopologyError, check_closed, into_solid, topology};
 pub use components::{connected_components, into_components, solid_components};
 pub use engrave::{EngraveError, FlatRegion, Outline, Recess, Room, engrave, sink};
+pub use obj::{ObjError, parse_obj};
 pub use repair::{RepairReport, Unrepairable, repair};
 pub use simplify::{Simplified, simplify};
 pub use split::{CapError, Pieces, Plane, Split, SplitError, snap_tolerance, split, split_pieces};

@@ -4,6 +4,7 @@
 //! Knows nothing of the search's internals: it reads a finished [`Decomposition`].
 
 mod pictures;
+mod project;
 mod record;
 mod render;
 mod sheet;
@@ -14,6 +15,7 @@ use std::path::{Path, PathBuf};
 pub use pictures::{
     PICTURE_SIZE, PictureOptions, Pictures, colour_hex, piece_colour, render_pictures,
 };
+pub use project::{project_file, write_project};
 pub use record::{
     ConnectorRecord, CutRecord, FORMAT, Join, JointRecord, LabelRecord, OriginalRecord,
     ParetoPoint, PicturesRecord, PieceGcodeRecord, PieceRecord, PinRecord, PlateGcodeRecord,
@@ -131,6 +133,14 @@ pub fn write_files(
             write_stl(&path, &pin.mesh()).map_err(io(&path))?;
         }
     }
+    let path = dir.join(project_file(model));
+    // Without a printer's volume, the bed of a common printer lays the plates out.
+    let bed = config
+        .objective
+        .pose
+        .build_volume
+        .map_or([250.0, 210.0], |v| [v.x, v.y]);
+    write_project(&path, model, d, bed, crate::slicer::DEFAULT_PLATE_GAP_MM).map_err(io(&path))?;
     let pictures = render_pictures(
         d,
         &PictureOptions {

@@ -27,8 +27,8 @@ use glam::DVec3;
 pub use gcode_stats::{GcodeStats, GcodeStatsError, gcode_stats, gcode_stats_file};
 pub use plate::{Placement, Plate, arrange, plate_mesh};
 pub use result::{
-    GCODE_DIR, Original, PieceGcode, PlateGcode, Sliced, SlicingError, SlicingOptions,
-    SupportSaving, slice_result,
+    DEFAULT_PLATE_GAP_MM, GCODE_DIR, Original, PieceGcode, PlateGcode, Sliced, SlicingError,
+    SlicingOptions, SupportSaving, slice_result,
 };
 pub use run::stop_all;
 

@@ -15,6 +15,9 @@ use super::{GcodeStats, SliceError, SliceJob, Slicer, arrange, plate_mesh};
 use crate::mesh::{Mesh, read_stl, write_stl};
 use crate::printability::{PoseOptions, best_pose};
 
+/// Clearance between pieces on a plate, and from the bed's edge, unless set (mm).
+pub const DEFAULT_PLATE_GAP_MM: f64 = 6.0;
+
 /// The folder of a result the G-code goes into.
 pub const GCODE_DIR: &str = "gcode";
 
@@ -34,7 +37,7 @@ impl Default for SlicingOptions {
         SlicingOptions {
             plates: true,
             verify: true,
-            plate_gap_mm: 6.0,
+            plate_gap_mm: DEFAULT_PLATE_GAP_MM,
         }
     }
 }

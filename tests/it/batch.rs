@@ -223,7 +223,7 @@ fn a_folder_without_models_is_one_line_and_exit_1() {
         .code(1);
     let err = String::from_utf8_lossy(&out.get_output().stderr).to_string();
     assert_eq!(err.lines().count(), 1, "{err}");
-    assert!(err.contains("no STL files"), "{err}");
+    assert!(err.contains("no model files"), "{err}");
     assert!(out.get_output().stdout.is_empty());
     assert!(!tmp.path().join("out").exists());
     decompose().args(["--jobs", "0"]).assert().code(2);

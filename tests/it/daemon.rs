@@ -306,6 +306,52 @@ fn dropped_models_come_out_with_pieces_and_their_originals_in_done() {
 }
 
 #[test]
+fn obj_and_3mf_are_taken_and_a_3mf_of_separate_objects_is_split() {
+    let root = tempfile::tempdir().unwrap();
+    let d = Daemon::start(root.path(), QUICK);
+    let mesh = read_stl(&sample()).unwrap().mesh;
+    let mut obj = String::new();
+    for v in mesh.vertices() {
+        obj.push_str(&format!("v {} {} {}\n", v.x, v.y, v.z));
+    }
+    for [a, b, c] in mesh.faces() {
+        obj.push_str(&format!("f {} {} {}\n", a + 1, b + 1, c + 1));
+    }
+    let inbox = d.dir("inbox");
+    std::fs::write(inbox.join(".Bunny.OBJ.part"), obj).unwrap();
+    std::fs::rename(inbox.join(".Bunny.OBJ.part"), inbox.join("Bunny.OBJ")).unwrap();
+    // Two cubes apart, as one 3MF: two models.
+    let cube = |x: f64| {
+        let mut m = cleave::mesh::parse_stl(&cube_stl(10.0)).unwrap().mesh;
+        m.translate(glam::DVec3::new(x, 0.0, 0.0));
+        m
+    };
+    let (a, b) = (cube(0.0), cube(40.0));
+    let placed = |name, mesh| cleave::mesh::threemf::Placed {
+        name,
+        mesh,
+        rotation: glam::DMat3::IDENTITY,
+        translation: glam::DVec3::ZERO,
+    };
+    let mut bytes = std::io::Cursor::new(Vec::new());
+    cleave::mesh::threemf::write_3mf(&mut bytes, &[placed("left", &a), placed("right", &b)])
+        .unwrap();
+    std::fs::write(inbox.join(".pair.3mf.part"), bytes.into_inner()).unwrap();
+    std::fs::rename(inbox.join(".pair.3mf.part"), inbox.join("pair.3mf")).unwrap();
+    d.wait_for("the results", Duration::from_secs(120), |d| {
+        d.status().is_some_and(|s| s["totals"]["done"] == 3)
+    });
+    assert_eq!(d.names("outbox"), ["Bunny", "pair-left", "pair-right"]);
+    assert_outbox_whole(&d);
+    assert_eq!(
+        d.names("done"),
+        ["Bunny.OBJ", "pair-left.3mf", "pair-right.3mf", "pair.3mf"]
+    );
+    assert!(d.names("failed").is_empty() && d.names("inbox").is_empty());
+    assert!(d.log().contains("split"), "{}", d.log());
+}
+
+#[test]
 fn a_file_written_slowly_is_taken_only_once_complete() {
     let root = tempfile::tempdir().unwrap();
     // A settle time far above each pause (300 ms), so that a slow machine stretching
@@ -353,7 +399,7 @@ fn broken_inputs_fail_with_a_reason_and_the_daemon_goes_on() {
         ("truncated.stl", "truncated"),
         ("text.stl", "STL"),
         ("empty.stl", "empty"),
-        ("model.obj", "not an STL file"),
+        ("model.obj", "OBJ file has no faces"),
     ] {
         let note =
             std::fs::read_to_string(d.dir("failed").join(format!("{name}.error.txt"))).unwrap();

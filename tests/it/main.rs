@@ -22,6 +22,8 @@ mod daemon_failures;
 mod decompose;
 /// The farm: two simulated printers, plates by size, a SIGKILL mid-print.
 mod farm;
+/// Models as 3MF and OBJ, the 3MF project, broken files in those formats.
+mod formats;
 /// Geometry invariants on the real meshes: cuts stay closed, volumes add up, known answers.
 mod geometry;
 /// Real OctoPrint and Moonraker servers on loopback, started once per test binary.

@@ -209,7 +209,7 @@ fn upload_kind(name: &str) -> Result<Kind, String> {
     match classify(name) {
         kind @ (Kind::Model | Kind::Gcode) => Ok(kind),
         _ => Err(format!(
-            "{name:?}: cleave takes .stl files (and .gcode for the printers)"
+            "{name:?}: cleave takes .stl, .obj and .3mf files (and .gcode for the printers)"
         )),
     }
 }

@@ -1,14 +1,21 @@
-//! Reading a model a user gave: the file's bytes, within a size limit, into a closed,
-//! outward solid at a printable scale.
+//! Reading a model a user gave: the file's bytes, within a size limit, in any format
+//! cleave reads (see [`format`]), into a closed, outward solid at a printable scale.
 //!
 //! Every refusal is one line a user understands; the file itself is never changed.
 
 use std::io::Read;
 use std::path::Path;
 
+use crate::mesh::threemf::ThreeMfError;
 use crate::mesh::{
-    Mesh, NotSolid, RepairReport, StlErrorKind, Topology, Unrepairable, into_solid, parse_stl,
-    repair, topology,
+    InvalidMesh, Mesh, NotSolid, ObjError, RepairReport, StlErrorKind, Topology, Unrepairable,
+    into_solid, repair, topology,
+};
+
+mod format;
+
+pub use format::{
+    Format, MODEL_EXTENSIONS, SplitModel, Surface, has_model_extension, read_surface, split_models,
 };
 
 /// Largest input read by default (bytes): a 512 MB binary STL holds about ten million
@@ -51,6 +58,28 @@ pub enum InputError {
     /// The bytes are not a usable STL file.
     #[error("{0}")]
     Stl(StlErrorKind),
+    /// The bytes are not a usable OBJ file.
+    #[error("{0}")]
+    Obj(ObjError),
+    /// The bytes are not a usable 3MF file.
+    #[error("{0}")]
+    ThreeMf(ThreeMfError),
+    /// The file defines no triangle at all.
+    #[error("the file has no triangles")]
+    NoTriangles,
+    /// The corners or faces cannot form a mesh (a NaN coordinate, say).
+    #[error("{0}")]
+    Mesh(InvalidMesh),
+    /// A 3MF whose build places several separate models, read as one.
+    #[error(
+        "the 3MF file places {} separate models ({}); each is a model of its own",
+        names.len(),
+        names.join(", ")
+    )]
+    SeveralModels {
+        /// Their names, in build order.
+        names: Vec<String>,
+    },
     /// The mesh is not a closed solid.
     #[error("{0}")]
     NotSolid(NotSolid),
@@ -114,7 +143,8 @@ fn size_text(mm: f64) -> String {
 
 /// Reads the model in `path`, refusing a file larger than `max_bytes` before reading it.
 pub fn read_model(path: &Path, max_bytes: u64) -> Result<Model, InputError> {
-    parse_model(&read_bytes(path, max_bytes)?)
+    let name = path.file_name().unwrap_or_default().to_string_lossy();
+    parse_model(&read_bytes(path, max_bytes)?, &name)
 }
 
 /// Whether a surface that is not a closed solid as it comes is repaired or refused.
@@ -150,21 +180,22 @@ pub fn read_bytes(path: &Path, max_bytes: u64) -> Result<Vec<u8>, InputError> {
     Ok(bytes)
 }
 
-/// Turns a file's bytes into a model, repairing it if need be.
-pub fn parse_model(bytes: &[u8]) -> Result<Model, InputError> {
-    parse_model_with(bytes, Repair::Allowed)
+/// Turns a file's bytes into a model, repairing it if need be; `name` is the file's
+/// name, whose extension helps tell its format.
+pub fn parse_model(bytes: &[u8], name: &str) -> Result<Model, InputError> {
+    parse_model_with(bytes, name, Repair::Allowed)
 }
 
 /// Turns a file's bytes into a model; a surface that is not a closed solid is repaired
 /// or refused, as `repair` says.
-pub fn parse_model_with(bytes: &[u8], repair_it: Repair) -> Result<Model, InputError> {
-    let file = parse_stl(bytes).map_err(InputError::Stl)?;
-    let t = topology(&file.mesh);
+pub fn parse_model_with(bytes: &[u8], name: &str, repair_it: Repair) -> Result<Model, InputError> {
+    let surface = read_surface(bytes, name)?;
+    let t = topology(&surface.mesh);
     let (mesh, report) = if (t.is_closed() && t.is_oriented()) || repair_it == Repair::Refused {
-        (file.mesh, None)
+        (surface.mesh, None)
     } else {
         let (mesh, report) =
-            repair(&file.mesh).map_err(|why| InputError::Unrepairable { topology: t, why })?;
+            repair(&surface.mesh).map_err(|why| InputError::Unrepairable { topology: t, why })?;
         (mesh, Some(report))
     };
     let mesh = into_solid(mesh).map_err(InputError::NotSolid)?;
@@ -192,15 +223,15 @@ mod tests {
 
     #[test]
     fn a_cube_in_metres_is_refused_with_its_size() {
-        let e = parse_model(&cube_stl(1e-5)).unwrap_err();
+        let e = parse_model(&cube_stl(1e-5), "c.stl").unwrap_err();
         assert!(matches!(e, InputError::TooSmall { .. }), "{e}");
         assert_eq!(
             e.to_string(),
             "the model is 0.00001 mm across: is it in metres? scale it first \
              (cleave reads STL in millimetres)"
         );
-        assert!(parse_model(&cube_stl(0.2)).is_ok());
-        assert!(parse_model(&cube_stl(20.0)).is_ok());
+        assert!(parse_model(&cube_stl(0.2), "c.stl").is_ok());
+        assert!(parse_model(&cube_stl(20.0), "c.stl").is_ok());
     }
 
     #[test]
@@ -225,7 +256,7 @@ mod tests {
 
     #[test]
     fn not_an_stl_says_so_once() {
-        let e = parse_model(&[b'x'; 200]).unwrap_err();
+        let e = parse_model(&[b'x'; 200], "x.stl").unwrap_err();
         let text = e.to_string();
         assert!(text.starts_with("not an STL file:"), "{text}");
         assert_eq!(text.matches("not an STL").count(), 1, "{text}");
