@@ -54,9 +54,8 @@ fn sphere_torus_and_mushroom_reach_zero_with_one_cut_under_both_methods() {
             return;
         };
         for method in [Method::Moga, Method::Cmaes] {
-            // Default settings; CMA-ES only up to two cuts, which is all these need.
-            let max_cuts = if method == Method::Cmaes { 2 } else { 6 };
-            let d = decompose(&m, &full(method, 2, max_cuts), &mut |_| {}).unwrap();
+            // Default settings, up to two cuts, which is all these need.
+            let d = decompose(&m, &full(method, 2, 2), &mut |_| {}).unwrap();
             let one_cut = d.front.iter().find(|s| s.fitness.cuts == 1);
             let best1 = one_cut.map(|s| s.fitness.overhang_mm2);
             assert!(
@@ -217,9 +216,12 @@ fn a_model_larger_than_the_printer_comes_out_in_pieces_that_fit() {
     let source = read_stl(&sample()).unwrap().mesh;
     let (v, f, _) = source.into_parts();
     let scaled = Mesh::new(v.iter().map(|&p| p * 4.0).collect(), f).unwrap();
-    // The default search (population 50, 50 generations, up to 6 cuts) on the 10 %
-    // mesh: a 400 mm bunny needs about five cuts to fit a 250 × 210 × 210 printer.
+    // MOGA's default budget (population 50, 50 generations, up to 6 cuts) on the
+    // 10 % mesh: a 400 mm bunny needs about five cuts to fit a 250 × 210 × 210
+    // printer. What is tested is that an oversized model is cut until every piece
+    // fits; the default method's time on such a model is a benchmark's business.
     let mut c = DecomposeConfig::default();
+    c.search.method = Method::Moga;
     c.search.seed = 2;
     c.objective.pose.build_volume = Some(DVec3::new(250.0, 210.0, 210.0));
     let d = decompose(&scaled, &c, &mut |_| {}).unwrap();

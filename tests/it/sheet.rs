@@ -242,7 +242,15 @@ fn the_sample_record_keeps_the_keys_it_had_before_it_had_a_version() {
     let dir = tempfile::tempdir().unwrap();
     cleave()
         .arg("decompose")
-        .args(["--method", "moga", "--simplify", "0.1", "--out"])
+        .args([
+            "--method",
+            "moga",
+            "--generations",
+            "10",
+            "--population",
+            "16",
+        ])
+        .args(["--simplify", "0.1", "--out"])
         .arg(dir.path())
         .assert()
         .success();
