@@ -88,7 +88,7 @@ fn split_file(path: PathBuf) -> Vec<(PathBuf, String, Option<Split>)> {
         .unwrap_or_default()
         .to_string_lossy()
         .into_owned();
-    let models = is_3mf(&path)
+    let models = cleave::input::is_package(&path)
         .then(|| cleave::input::read_bytes(&path, cleave::input::DEFAULT_MAX_INPUT_BYTES).ok())
         .flatten()
         .and_then(|bytes| cleave::input::split_models(&bytes, &name).ok().flatten());
@@ -106,15 +106,6 @@ fn split_file(path: PathBuf) -> Vec<(PathBuf, String, Option<Split>)> {
             })
             .collect(),
     }
-}
-
-/// Whether the file is a zip (a 3MF, whatever its name says), by its first bytes.
-fn is_3mf(path: &Path) -> bool {
-    let mut magic = [0u8; 4];
-    std::fs::File::open(path)
-        .and_then(|mut f| std::io::Read::read_exact(&mut f, &mut magic))
-        .is_ok()
-        && &magic == b"PK\x03\x04"
 }
 
 /// Whether `path` is one file that holds several models (a batch of its own).

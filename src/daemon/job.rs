@@ -215,6 +215,9 @@ fn split_into_inbox(
     config: &Config,
 ) -> Result<Option<Vec<String>>, JobError> {
     let input = job.input();
+    if !crate::input::is_package(&input) {
+        return Ok(None);
+    }
     let split = crate::input::read_bytes(&input, config.max_input_bytes())
         .ok()
         .and_then(|bytes| crate::input::split_models(&bytes, &job.name).ok().flatten());

@@ -48,6 +48,19 @@ fn extension(name: &str) -> Option<String> {
     Some(path.extension()?.to_string_lossy().to_ascii_lowercase())
 }
 
+/// Whether the file at `path` is a zip (a 3MF whatever its name says), by its first
+/// bytes: only such a file can hold several models.
+pub fn is_package(path: &Path) -> bool {
+    let mut magic = [0u8; 4];
+    std::fs::File::open(path)
+        .and_then(|mut f| std::io::Read::read_exact(&mut f, &mut magic))
+        .is_ok()
+        && magic == *ZIP_MAGIC
+}
+
+/// How every zip archive begins.
+const ZIP_MAGIC: &[u8; 4] = b"PK\x03\x04";
+
 /// A file's surface as read.
 #[derive(Debug)]
 pub struct Surface {
@@ -62,7 +75,7 @@ pub struct Surface {
 /// What the bytes are: a zip is a 3MF whatever its name, then the extension decides,
 /// and without a known one, text that defines vertices and faces is OBJ; the rest STL.
 fn detect(bytes: &[u8], name: &str) -> Kind {
-    if bytes.starts_with(b"PK\x03\x04") {
+    if bytes.starts_with(ZIP_MAGIC) {
         return Kind::ThreeMf;
     }
     match extension(name).as_deref() {
@@ -151,25 +164,29 @@ pub fn read_surface(bytes: &[u8], name: &str) -> Result<Surface, InputError> {
     })
 }
 
-/// Corners with identical coordinates made one vertex, as STL's are: OBJ groups and
-/// 3MF components each carry their own copy of the corners they share.
+/// Corners with identical coordinates made one vertex, as STL's are (OBJ groups and
+/// 3MF components each carry their own copy of the corners they share), and corners
+/// no face uses dropped (they would count in the model's size and hull).
 fn weld_exact(vertices: Vec<DVec3>, faces: Vec<[u32; 3]>) -> (Vec<DVec3>, Vec<[u32; 3]>) {
     let mut index: HashMap<[u64; 3], u32> = HashMap::with_capacity(vertices.len());
     let mut welded = Vec::with_capacity(vertices.len());
-    let remap: Vec<u32> = vertices
-        .iter()
-        .map(|&v| {
-            // By the exact bits, as STL's welder does (so −0 and +0 stay two).
-            let key = v.to_array().map(f64::to_bits);
-            *index.entry(key).or_insert_with(|| {
-                welded.push(v);
-                (welded.len() - 1) as u32
-            })
-        })
-        .collect();
     let faces = faces
         .into_iter()
-        .map(|f| f.map(|k| remap.get(k as usize).copied().unwrap_or(u32::MAX)))
+        .map(|f| {
+            f.map(|k| {
+                let Some(&v) = vertices.get(k as usize) else {
+                    // Left for `Mesh::new` to refuse.
+                    return u32::MAX;
+                };
+                // By the exact bits, as STL's welder does (so −0 and +0 stay two).
+                *index
+                    .entry(v.to_array().map(f64::to_bits))
+                    .or_insert_with(|| {
+                        welded.push(v);
+                        (welded.len() - 1) as u32
+                    })
+            })
+        })
         .collect();
     (welded, faces)
 }
@@ -277,10 +294,7 @@ mod tests {
         let e = read_surface(text.as_bytes(), "x.obj")
             .unwrap_err()
             .to_string();
-        assert_eq!(
-            e,
-            "bad OBJ file: a vertex (v) line has a NaN or infinite coordinate"
-        );
+        assert_eq!(e, "bad OBJ file: line 2: \"nan\" is not a finite number");
     }
 
     #[test]
@@ -319,7 +333,8 @@ mod tests {
         let names: Vec<&str> = split.iter().map(|s| s.name.as_str()).collect();
         assert_eq!(names, ["left_one", "left_one-2"]);
         let second = read_surface(&split[1].bytes, "x.3mf").unwrap();
-        assert_eq!(second.mesh.vertices(), b.vertices());
+        assert_eq!(second.mesh.aabb(), b.aabb());
+        assert_eq!(second.mesh.signed_volume(), b.signed_volume());
         assert_eq!(second.format, Format::ThreeMf);
         // A file of one model is read as it is.
         assert!(split_models(&split[0].bytes, "x.3mf").unwrap().is_none());

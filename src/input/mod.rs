@@ -15,7 +15,8 @@ use crate::mesh::{
 mod format;
 
 pub use format::{
-    Format, MODEL_EXTENSIONS, SplitModel, Surface, has_model_extension, read_surface, split_models,
+    Format, MODEL_EXTENSIONS, SplitModel, Surface, has_model_extension, is_package, read_surface,
+    split_models,
 };
 
 /// Largest input read by default (bytes): a 512 MB binary STL holds about ten million
@@ -91,6 +92,14 @@ pub enum InputError {
         /// Why repair cannot make it a solid.
         why: Unrepairable,
     },
+    /// Two of the model's shells share room, which only a boolean union resolves.
+    #[error(
+        "shells {} and {} of the model overlap: they need a boolean union, which cleave \
+         does not do (merge them in a mesh editor first)",
+        .0.a + 1,
+        .0.b + 1
+    )]
+    Overlapping(crate::mesh::Overlap),
     /// The model is too small to print: probably in other units.
     #[error(
         "the model is {} mm across: is it in metres? scale it first (cleave reads STL in millimetres)",
@@ -199,6 +208,9 @@ pub fn parse_model_with(bytes: &[u8], name: &str, repair_it: Repair) -> Result<M
         (mesh, Some(report))
     };
     let mesh = into_solid(mesh).map_err(InputError::NotSolid)?;
+    if let Some(overlap) = crate::mesh::overlapping_shells(&mesh) {
+        return Err(InputError::Overlapping(overlap));
+    }
     let size_mm = mesh.aabb().map_or(0.0, |b| b.size().max_element());
     if size_mm < MIN_MODEL_SIZE_MM {
         return Err(InputError::TooSmall { size_mm });

@@ -1,5 +1,6 @@
-//! Owns the indexed triangle mesh: STL, OBJ and 3MF input, STL and 3MF output, validation, plane split with
-//! capping, connected components and simplification.
+//! Owns the indexed triangle mesh: STL, OBJ and 3MF input, STL and 3MF output,
+//! validation, repair, overlapping shells, plane split with capping, connected
+//! components and simplification.
 //!
 //! Knows nothing of printing or of the search.
 
@@ -7,6 +8,7 @@ mod check;
 mod components;
 mod engrave;
 mod obj;
+mod overlap;
 mod repair;
 mod simplify;
 mod split;
@@ -18,6 +20,7 @@ pub use check::{NotSolid, Topology, TopologyError, check_closed, into_solid, top
 pub use components::{connected_components, into_components, solid_components};
 pub use engrave::{EngraveError, FlatRegion, Outline, Recess, Room, engrave, sink};
 pub use obj::{ObjError, parse_obj};
+pub use overlap::{Overlap, overlapping_shells};
 pub use repair::{RepairReport, Unrepairable, repair};
 pub use simplify::{Simplified, simplify};
 pub use split::{CapError, Pieces, Plane, Split, SplitError, snap_tolerance, split, split_pieces};

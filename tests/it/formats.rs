@@ -383,7 +383,7 @@ fn broken_3mf_and_obj_files_are_refused_in_one_line() {
         (
             "badindex.obj",
             b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 7\n".to_vec(),
-            "refers to a vertex that is not defined",
+            "line 4: a face refers to vertex 7, but the file defines 3",
         ),
         (
             "nofaces.obj",
@@ -391,9 +391,15 @@ fn broken_3mf_and_obj_files_are_refused_in_one_line() {
             "no faces",
         ),
         (
+            // What made tobj 4.0.5 panic, found by fuzzing.
+            "relative.obj",
+            b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1/1 2/1 6/-3 -2 -1\n".to_vec(),
+            "line 4: a face refers to vertex 6",
+        ),
+        (
             "nan.obj",
             b"v 0 0 0\nv nan 0 0\nv 0 1 0\nv 0 0 1\nf 1 3 2\nf 1 2 4\nf 1 4 3\nf 2 3 4\n".to_vec(),
-            "NaN",
+            "line 2: \"nan\" is not a finite number",
         ),
     ];
     for (name, bytes, words) in cases {

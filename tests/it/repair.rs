@@ -225,3 +225,40 @@ fn the_sample_without_its_base_is_closed_again_as_the_original_bunny_was() {
         "repaired {volume} mm³, original {original} mm³"
     );
 }
+
+#[test]
+fn shells_that_overlap_are_refused_and_shells_apart_are_one_model() {
+    let dir = tempfile::tempdir().unwrap();
+    let shells = |offset: DVec3| {
+        let a = boxed(DVec3::new(20.0, 20.0, 20.0));
+        let (v, f, _) = boxed(DVec3::new(10.0, 10.0, 30.0)).into_parts();
+        let (mut all_v, mut all_f, _) = a.into_parts();
+        let base = all_v.len() as u32;
+        all_v.extend(v.iter().map(|&p| p + offset));
+        all_f.extend(f.iter().map(|t| t.map(|k| k + base)));
+        Mesh::new(all_v, all_f).unwrap()
+    };
+    // A post stuck through the box: two solids sharing room.
+    let file = dir.path().join("stuck.stl");
+    write_stl(&file, &shells(DVec3::new(5.0, 5.0, -5.0))).unwrap();
+    let run = Command::cargo_bin("cleave")
+        .unwrap()
+        .arg("decompose")
+        .arg(&file)
+        .args(QUICK)
+        .arg("--out")
+        .arg(dir.path().join("out"))
+        .assert()
+        .code(1);
+    let stderr = String::from_utf8_lossy(&run.get_output().stderr).into_owned();
+    assert_eq!(stderr.trim().lines().count(), 1, "{stderr}");
+    assert!(
+        stderr.contains("shells 1 and 2 of the model overlap: they need a boolean union"),
+        "{stderr}"
+    );
+    // The post beside the box: one model of two shells, cut and whole.
+    let file = dir.path().join("beside.stl");
+    write_stl(&file, &shells(DVec3::new(30.0, 0.0, 0.0))).unwrap();
+    let record = decompose(&file, &dir.path().join("out"));
+    assert_eq!(record["source"]["volume_mm3"].as_f64().unwrap(), 11000.0);
+}

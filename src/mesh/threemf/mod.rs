@@ -22,7 +22,8 @@ pub(crate) const MODEL_REL_TYPE: &str =
 pub struct Limits {
     /// Largest inflated size of any one part (bytes).
     pub max_part_bytes: u64,
-    /// Most triangles the whole build may place, components repeated included.
+    /// Most triangles, and most corners, the whole build may place, repeated
+    /// components included.
     pub max_triangles: u64,
 }
 

@@ -91,34 +91,28 @@ pub fn read_items(bytes: &[u8], limits: &Limits) -> Result<Vec<Item>, ThreeMfErr
     let mut zip =
         ZipArchive::new(Cursor::new(bytes)).map_err(|e| ThreeMfError::NotZip(e.to_string()))?;
     let root = root_part(&mut zip, limits)?;
-    let mut parts: HashMap<String, Part> = HashMap::new();
-    let root_part = read_part(&mut zip, &root, limits)?;
-    let scale = root_part.scale;
-    let build = root_part.build.clone();
-    parts.insert(root.clone(), root_part);
+    let mut package = Package {
+        zip,
+        parts: HashMap::new(),
+        limits: *limits,
+        triangles_left: limits.max_triangles,
+        vertices_left: limits.max_triangles,
+    };
+    package.load(&root)?;
+    let root_part = &package.parts[&root];
+    let (scale, build) = (root_part.scale, root_part.build.clone());
     if build.is_empty() {
         return Err(ThreeMfError::EmptyBuild);
     }
     let mut items = Vec::with_capacity(build.len());
-    let mut budget = limits.max_triangles;
     for item in &build {
         let mut out = Item {
             name: String::new(),
             vertices: Vec::new(),
             faces: Vec::new(),
         };
-        let mut stack = Vec::new();
-        flatten(
-            &mut zip,
-            &mut parts,
-            limits,
-            item,
-            item.transform,
-            &mut stack,
-            &mut out,
-            &mut budget,
-        )?;
-        let object = &parts[&item.part].objects[&item.id];
+        package.flatten(item, item.transform, &mut Vec::new(), &mut out)?;
+        let object = &package.parts[&item.part].objects[&item.id];
         out.name = object
             .name
             .clone()
@@ -134,81 +128,90 @@ pub fn read_items(bytes: &[u8], limits: &Limits) -> Result<Vec<Item>, ThreeMfErr
     Ok(items)
 }
 
-/// Appends the triangles of the object `r` names, placed by `to_world`.
-#[allow(clippy::too_many_arguments)]
-fn flatten(
-    zip: &mut ZipArchive<Cursor<&[u8]>>,
-    parts: &mut HashMap<String, Part>,
-    limits: &Limits,
-    r: &Reference,
-    to_world: Transform,
-    stack: &mut Vec<(String, u32)>,
-    out: &mut Item,
-    budget: &mut u64,
-) -> Result<(), ThreeMfError> {
-    if !parts.contains_key(&r.part) {
-        let part = read_part(zip, &r.part, limits)?;
-        parts.insert(r.part.clone(), part);
+/// A package being read: its archive, the parts read so far, and what the build may
+/// still place (components can repeat an object any number of times).
+struct Package<'a> {
+    zip: ZipArchive<Cursor<&'a [u8]>>,
+    parts: HashMap<String, Part>,
+    limits: Limits,
+    triangles_left: u64,
+    vertices_left: u64,
+}
+
+impl Package<'_> {
+    /// Reads the part `name` unless it was read before.
+    fn load(&mut self, name: &str) -> Result<(), ThreeMfError> {
+        if !self.parts.contains_key(name) {
+            let part = read_part(&mut self.zip, name, &self.limits)?;
+            self.parts.insert(name.to_owned(), part);
+        }
+        Ok(())
     }
-    let key = (r.part.clone(), r.id);
-    if stack.contains(&key) {
-        return Err(ThreeMfError::Cycle {
-            part: r.part.clone(),
-            id: r.id,
-        });
-    }
-    let Some(object) = parts[&r.part].objects.get(&r.id) else {
-        return Err(ThreeMfError::MissingObject {
-            part: r.part.clone(),
-            id: r.id,
-        });
-    };
-    match &object.body {
-        Body::Mesh { vertices, faces } => {
-            let n = faces.len() as u64;
-            if n > *budget {
-                return Err(ThreeMfError::TooManyTriangles {
-                    limit: limits.max_triangles,
-                });
-            }
-            *budget -= n;
-            let base = out.vertices.len();
-            if base + vertices.len() > u32::MAX as usize {
-                return Err(ThreeMfError::TooManyTriangles {
-                    limit: limits.max_triangles,
-                });
-            }
-            // Not through the identity: −0 + 0 is +0, and the corners must come out as
-            // they were written.
-            if to_world == Transform::IDENTITY {
-                out.vertices.extend_from_slice(vertices);
-            } else {
-                out.vertices
-                    .extend(vertices.iter().map(|&v| to_world.apply(v)));
-            }
-            let base = base as u32;
-            // A mirroring transform turns the winding inside out; turning each
-            // triangle keeps the surface facing outward.
-            let mirrored = to_world.linear.determinant() < 0.0;
-            out.faces.extend(faces.iter().map(|&[a, b, c]| {
-                if mirrored {
-                    [a + base, c + base, b + base]
-                } else {
-                    [a + base, b + base, c + base]
+
+    /// Appends the triangles of the object `r` names, placed by `to_world`; `stack`
+    /// holds the objects whose components led here.
+    fn flatten(
+        &mut self,
+        r: &Reference,
+        to_world: Transform,
+        stack: &mut Vec<(String, u32)>,
+        out: &mut Item,
+    ) -> Result<(), ThreeMfError> {
+        self.load(&r.part)?;
+        let key = (r.part.clone(), r.id);
+        if stack.contains(&key) {
+            return Err(ThreeMfError::Cycle {
+                part: r.part.clone(),
+                id: r.id,
+            });
+        }
+        let Some(object) = self.parts[&r.part].objects.get(&r.id) else {
+            return Err(ThreeMfError::MissingObject {
+                part: r.part.clone(),
+                id: r.id,
+            });
+        };
+        let components = match &object.body {
+            Body::Components(components) => components.clone(),
+            Body::Mesh { vertices, faces } => {
+                let too_many = ThreeMfError::TooManyTriangles {
+                    limit: self.limits.max_triangles,
+                };
+                let (nv, nf) = (vertices.len() as u64, faces.len() as u64);
+                if nf > self.triangles_left || nv > self.vertices_left {
+                    return Err(too_many);
                 }
-            }));
-        }
-        Body::Components(components) => {
-            let components = components.clone();
-            stack.push(key);
-            for c in &components {
-                let placed = to_world.after(c.transform);
-                flatten(zip, parts, limits, c, placed, stack, out, budget)?;
+                self.triangles_left -= nf;
+                self.vertices_left -= nv;
+                let base = u32::try_from(out.vertices.len()).map_err(|_| too_many)?;
+                // Not through the identity: −0 + 0 is +0, and the corners must come
+                // out as they were written.
+                if to_world == Transform::IDENTITY {
+                    out.vertices.extend_from_slice(vertices);
+                } else {
+                    out.vertices
+                        .extend(vertices.iter().map(|&v| to_world.apply(v)));
+                }
+                // A mirroring transform turns the winding inside out; turning each
+                // triangle keeps the surface facing outward.
+                let mirrored = to_world.linear.determinant() < 0.0;
+                out.faces.extend(faces.iter().map(|&[a, b, c]| {
+                    if mirrored {
+                        [a + base, c + base, b + base]
+                    } else {
+                        [a + base, b + base, c + base]
+                    }
+                }));
+                return Ok(());
             }
-            stack.pop();
+        };
+        stack.push(key);
+        for c in &components {
+            self.flatten(c, to_world.after(c.transform), stack, out)?;
         }
+        stack.pop();
+        Ok(())
     }
-    Ok(())
 }
 
 /// The model part the package's relationships name, or the conventional one.
@@ -598,5 +601,34 @@ fn xml_error(part: &str, offset: u64, e: quick_xml::Error) -> ThreeMfError {
         part: part.to_owned(),
         offset: Some(offset),
         reason: e.to_string(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use std::io::Read;
+
+    use super::Limited;
+
+    #[test]
+    fn the_limited_reader_stops_past_its_limit() {
+        // zip 9 already stops at an entry's declared size; this guard does not lean on it.
+        let mut endless = std::io::repeat(b' ').take(5000);
+        let mut limited = Limited {
+            inner: &mut endless,
+            left: 1000,
+            exceeded: false,
+        };
+        let mut out = Vec::new();
+        assert!(limited.read_to_end(&mut out).is_err());
+        assert!(limited.exceeded);
+        assert!(out.len() <= 1000, "{}", out.len());
+        let mut short = std::io::repeat(b' ').take(1000);
+        let mut limited = Limited {
+            inner: &mut short,
+            left: 1000,
+            exceeded: false,
+        };
+        assert_eq!(limited.read_to_end(&mut Vec::new()).unwrap(), 1000);
     }
 }
