@@ -48,12 +48,14 @@ fn full(method: Method, seed: u64, max_cuts: usize) -> DecomposeConfig {
 }
 
 #[test]
-fn sphere_torus_and_mushroom_reach_zero_with_one_cut_under_both_methods() {
+fn sphere_torus_and_mushroom_reach_zero_with_one_cut_by_default_and_under_moga() {
     for name in ["sphere", "torus", "mushroom"] {
         let Some(m) = solid(&format!("synthetic/{name}.stl")) else {
             return;
         };
-        for method in [Method::Moga, Method::Cmaes] {
+        // The default (hybrid) is what users get; CMA-ES's fixed schedule is a few
+        // times slower here and is tested on its own elsewhere.
+        for method in [Method::Moga, Method::Hybrid] {
             // Default settings, up to two cuts, which is all these need.
             let d = decompose(&m, &full(method, 2, 2), &mut |_| {}).unwrap();
             let one_cut = d.front.iter().find(|s| s.fitness.cuts == 1);
