@@ -15,7 +15,7 @@ use glam::{DMat3, DVec3};
 use serde_json::Value;
 
 use crate::slicer::prusa_slicer;
-use crate::util::{all_shared_stls, sample, shared_meshes};
+use crate::util::{all_shared_stls, cuboid, sample, shared_meshes};
 
 /// A quick search, fixed seed: the same model must give the same result.
 const QUICK: [&str; 11] = [
@@ -428,8 +428,8 @@ fn patch_sizes(zip: &mut [u8], size: u32) {
 
 /// Two boxes, as separate objects of one 3MF, 15 mm apart.
 fn two_boxes(path: &Path) {
-    let a = cube(DVec3::ZERO, DVec3::new(20.0, 20.0, 30.0));
-    let b = cube(DVec3::new(35.0, 0.0, 0.0), DVec3::new(55.0, 20.0, 10.0));
+    let a = cuboid(DVec3::ZERO, DVec3::new(20.0, 20.0, 30.0));
+    let b = cuboid(DVec3::new(35.0, 0.0, 0.0), DVec3::new(55.0, 20.0, 10.0));
     let mut file = std::fs::File::create(path).unwrap();
     write_3mf(&mut file, &[placed("tower", &a), placed("slab", &b)]).unwrap();
 }
@@ -465,31 +465,6 @@ fn placed<'a>(name: &'a str, mesh: &'a Mesh) -> Placed<'a> {
         rotation: DMat3::IDENTITY,
         translation: DVec3::ZERO,
     }
-}
-
-fn cube(lo: DVec3, hi: DVec3) -> Mesh {
-    let v: Vec<DVec3> = (0..8)
-        .map(|i| {
-            DVec3::new(
-                if i & 1 == 0 { lo.x } else { hi.x },
-                if i & 2 == 0 { lo.y } else { hi.y },
-                if i & 4 == 0 { lo.z } else { hi.z },
-            )
-        })
-        .collect();
-    let quads = [
-        [0, 2, 3, 1],
-        [4, 5, 7, 6],
-        [0, 1, 5, 4],
-        [2, 6, 7, 3],
-        [0, 4, 6, 2],
-        [1, 3, 7, 5],
-    ];
-    let f = quads
-        .iter()
-        .flat_map(|q| [[q[0], q[1], q[2]], [q[0], q[2], q[3]]])
-        .collect();
-    Mesh::new(v, f).unwrap()
 }
 
 #[test]

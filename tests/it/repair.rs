@@ -9,7 +9,7 @@ use cleave::mesh::{Mesh, check_closed, read_stl, topology, write_stl};
 use glam::DVec3;
 use serde_json::Value;
 
-use crate::util::sample;
+use crate::util::{cuboid, sample};
 
 /// A quick search; no numbers or holes, so the pieces' volumes add up exactly.
 const QUICK: [&str; 11] = [
@@ -28,24 +28,7 @@ const QUICK: [&str; 11] = [
 
 /// A closed box from the origin to `size`, wound outward.
 fn boxed(size: DVec3) -> Mesh {
-    let v: Vec<DVec3> = (0..8)
-        .map(|i| DVec3::new((i & 1) as f64, ((i >> 1) & 1) as f64, ((i >> 2) & 1) as f64) * size)
-        .collect();
-    let quads = [
-        [0, 2, 3, 1], // z = 0, facing down
-        [4, 5, 7, 6], // z = top
-        [0, 1, 5, 4], // y = 0
-        [2, 6, 7, 3], // y = top
-        [0, 4, 6, 2], // x = 0
-        [1, 3, 7, 5], // x = top
-    ];
-    let f = quads
-        .iter()
-        .flat_map(|q| [[q[0], q[1], q[2]], [q[0], q[2], q[3]]])
-        .collect();
-    let m = Mesh::new(v, f).unwrap();
-    assert!(m.signed_volume() > 0.0);
-    m
+    cuboid(DVec3::ZERO, size)
 }
 
 /// `mesh` without the faces `drop` picks.

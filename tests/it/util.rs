@@ -1,6 +1,7 @@
 use std::path::PathBuf;
 
 use cleave::mesh::{Mesh, into_solid, read_stl};
+use glam::DVec3;
 
 /// `../shared/meshes`, where the project's test meshes live.
 pub fn shared_meshes() -> Option<PathBuf> {
@@ -51,4 +52,32 @@ pub fn solid(rel: &str) -> Option<Mesh> {
 /// The bundled sample model, present in every checkout.
 pub fn sample() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("samples/bunny_10pct.stl")
+}
+
+/// A closed box from `lo` to `hi`, wound outward: 8 corners, 12 faces.
+pub fn cuboid(lo: DVec3, hi: DVec3) -> Mesh {
+    let v: Vec<DVec3> = (0..8)
+        .map(|i| {
+            DVec3::new(
+                if i & 1 == 0 { lo.x } else { hi.x },
+                if i & 2 == 0 { lo.y } else { hi.y },
+                if i & 4 == 0 { lo.z } else { hi.z },
+            )
+        })
+        .collect();
+    let quads = [
+        [0, 2, 3, 1], // z = lo, facing down
+        [4, 5, 7, 6], // z = hi
+        [0, 1, 5, 4], // y = lo
+        [2, 6, 7, 3], // y = hi
+        [0, 4, 6, 2], // x = lo
+        [1, 3, 7, 5], // x = hi
+    ];
+    let f = quads
+        .iter()
+        .flat_map(|q| [[q[0], q[1], q[2]], [q[0], q[2], q[3]]])
+        .collect();
+    let m = Mesh::new(v, f).unwrap();
+    assert!(m.signed_volume() > 0.0);
+    m
 }
