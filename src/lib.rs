@@ -22,6 +22,7 @@ pub mod pipeline;
 pub mod printability;
 pub mod printer;
 pub mod printhost;
+pub mod queue;
 pub mod report;
 pub mod search;
 pub mod settings;

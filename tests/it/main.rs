@@ -32,10 +32,14 @@ mod hosts;
 mod moonraker;
 /// The real OctoPrint: the client, wrong keys, hosts down, the daemon through it.
 mod octoprint;
+/// A real PostgreSQL on loopback, started once per test binary.
+mod postgres;
 /// The printer host against the simulated firmware: fault mixes, `cleave print`.
 mod printer;
 /// A simulated Marlin/Klipper/RRF firmware on a real pseudo-terminal, for the printer tests.
 mod printer_sim;
+/// The shared queue against the real PostgreSQL.
+mod queue;
 /// Models that are almost solids: repaired, reported, cut into closed pieces.
 mod repair;
 /// The assembly sheet: pictures, steps, engraved numbers, a real browser.
