@@ -5,6 +5,8 @@
 
 mod schema;
 
+use std::time::Duration;
+
 use tokio_postgres::{Client, NoTls};
 
 pub use schema::migrate;
@@ -43,6 +45,21 @@ pub struct JobRow {
     pub result: Option<String>,
     /// Why each failed attempt failed, in order.
     pub reasons: Vec<String>,
+}
+
+/// A job a worker holds: its input and the fence its claim raised.
+#[derive(Clone, Debug)]
+pub struct Claimed {
+    /// The job's id.
+    pub id: i64,
+    /// The file name it was submitted under.
+    pub name: String,
+    /// The input file's bytes.
+    pub bytes: Vec<u8>,
+    /// The fence of this claim: ending the job checks it.
+    pub fence: i64,
+    /// Which attempt this is (from 1).
+    pub attempt: i32,
 }
 
 impl Queue {
@@ -100,6 +117,106 @@ impl Queue {
                 reasons: r.get(8),
             })
             .collect())
+    }
+
+    /// Takes the oldest job that is queued, or whose worker stopped renewing its lease
+    /// (that attempt's reason is recorded), for `worker`, holding it for `lease`. Each
+    /// claim raises the job's fence: only the holder of the latest one can end it.
+    /// Jobs that used up `max_attempts` are never taken (see [`Queue::expire`]).
+    pub async fn claim(
+        &self,
+        worker: &str,
+        lease: Duration,
+        max_attempts: i32,
+    ) -> Result<Option<Claimed>, QueueError> {
+        let row = self
+            .client
+            .query_opt(
+                "UPDATE cleave_jobs j SET
+                     reasons = CASE WHEN j.state = 'running'
+                         THEN j.reasons || format('attempt %s: %s stopped renewing its lease',
+                                                  j.attempts, j.worker)
+                         ELSE j.reasons END,
+                     state = 'running', worker = $1,
+                     lease_until = now() + make_interval(secs => $2),
+                     fence = j.fence + 1, attempts = j.attempts + 1
+                 FROM (SELECT id FROM cleave_jobs
+                       WHERE (state = 'queued' OR (state = 'running' AND lease_until < now()))
+                         AND attempts < $3
+                       ORDER BY id LIMIT 1 FOR UPDATE SKIP LOCKED) next
+                 WHERE j.id = next.id
+                 RETURNING j.id, j.name, j.fence, j.attempts,
+                           (SELECT bytes FROM cleave_inputs WHERE sha256 = j.input)",
+                &[&worker, &lease.as_secs_f64(), &max_attempts],
+            )
+            .await?;
+        Ok(row.map(|r| Claimed {
+            id: r.get(0),
+            name: r.get(1),
+            fence: r.get(2),
+            attempt: r.get(3),
+            bytes: r.get(4),
+        }))
+    }
+
+    /// Extends the lease on a claimed job; `false` when it is no longer this claim's
+    /// (it expired and another worker took the job, or it ended).
+    pub async fn renew(&self, job: &Claimed, lease: Duration) -> Result<bool, QueueError> {
+        let n = self
+            .client
+            .execute(
+                "UPDATE cleave_jobs SET lease_until = now() + make_interval(secs => $3)
+                 WHERE id = $1 AND fence = $2 AND state = 'running'",
+                &[&job.id, &job.fence, &lease.as_secs_f64()],
+            )
+            .await?;
+        Ok(n == 1)
+    }
+
+    /// Ends a claimed job as done with its published `result`, if the claim is still
+    /// the latest; `false` when another worker holds it now.
+    pub async fn done(&self, job: &Claimed, result: &str) -> Result<bool, QueueError> {
+        let n = self
+            .client
+            .execute(
+                "UPDATE cleave_jobs SET state = 'done', result = $3, finished = now(),
+                        lease_until = NULL
+                 WHERE id = $1 AND fence = $2 AND state = 'running'",
+                &[&job.id, &job.fence, &result],
+            )
+            .await?;
+        Ok(n == 1)
+    }
+
+    /// Ends a claimed job as failed for `reason` (the input cannot be used: running it
+    /// again would fail the same way), if the claim is still the latest.
+    pub async fn failed(&self, job: &Claimed, reason: &str) -> Result<bool, QueueError> {
+        let n = self
+            .client
+            .execute(
+                "UPDATE cleave_jobs SET state = 'failed', finished = now(), lease_until = NULL,
+                        reasons = reasons || format('attempt %s: %s', attempts, $3::text)
+                 WHERE id = $1 AND fence = $2 AND state = 'running'",
+                &[&job.id, &job.fence, &reason],
+            )
+            .await?;
+        Ok(n == 1)
+    }
+
+    /// Fails the jobs whose last allowed attempt's worker stopped renewing its lease:
+    /// a job that crashes every worker it meets ends instead of looping. Returns how
+    /// many.
+    pub async fn expire(&self, max_attempts: i32) -> Result<u64, QueueError> {
+        Ok(self
+            .client
+            .execute(
+                "UPDATE cleave_jobs SET state = 'failed', finished = now(), lease_until = NULL,
+                        reasons = reasons || format('attempt %s: %s stopped renewing its lease',
+                                                    attempts, worker)
+                 WHERE state = 'running' AND lease_until < now() AND attempts >= $1",
+                &[&max_attempts],
+            )
+            .await?)
     }
 
     /// How many inputs are stored (each content once).
