@@ -21,7 +21,7 @@ use std::process::ExitCode;
 
 use anyhow::Context;
 use clap::{Args, Parser, Subcommand};
-use cleave::mesh::{Mesh, read_stl};
+use cleave::mesh::Mesh;
 use cleave::printability::{OverhangOptions, PoseMode, PoseOptions};
 use cleave::settings::{SearchSettings, limits};
 
@@ -170,7 +170,12 @@ pub(crate) struct Model {
 
 /// Loads a model that must be a closed solid (inside-out files are turned right).
 pub(crate) fn load_solid(path: &Path) -> anyhow::Result<Model> {
-    let file = read_stl(path)?;
+    // Any format cleave reads, as it comes: these commands show a model, they do not
+    // repair it.
+    let name = path.file_name().unwrap_or_default().to_string_lossy();
+    let file = cleave::input::read_bytes(path, cleave::input::DEFAULT_MAX_INPUT_BYTES)
+        .and_then(|bytes| cleave::input::read_surface(&bytes, &name))
+        .with_context(|| path.display().to_string())?;
     let mesh =
         cleave::mesh::into_solid(file.mesh).with_context(|| format!("{}", path.display()))?;
     Ok(Model {

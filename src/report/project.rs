@@ -52,11 +52,12 @@ pub fn write_project(
     }
     let plates = arrange(&meshes, bed, gap);
     let quarter = DMat3::from_cols(DVec3::Y, -DVec3::X, DVec3::Z);
-    let mut objects = Vec::with_capacity(meshes.len());
+    // In the pieces' order, so that a slicer lists them as the sheet numbers them.
+    let mut placed: Vec<Option<Placed<'_>>> = vec![None; meshes.len()];
     for (k, plate) in plates.iter().enumerate() {
         let shift = DVec3::X * (k as f64 * (bed[0] + PLATE_SPACING_MM));
         for p in &plate.placements {
-            objects.push(Placed {
+            placed[p.piece] = Some(Placed {
                 name: &names[p.piece],
                 mesh: meshes[p.piece],
                 rotation: if p.quarter_turns % 2 == 1 {
@@ -68,8 +69,7 @@ pub fn write_project(
             });
         }
     }
-    // In the pieces' order, so that a slicer lists them as the sheet numbers them.
-    objects.sort_by_key(|o| names.iter().position(|n| n == o.name));
+    let objects: Vec<Placed<'_>> = placed.into_iter().flatten().collect();
     let mut file = BufWriter::new(std::fs::File::create(path)?);
     write_3mf(&mut file, &objects)?;
     file.flush()?;
