@@ -226,7 +226,9 @@ fn split_into_inbox(
     };
     let mut names = Vec::with_capacity(models.len());
     for model in models {
-        let name = format!("{}-{}.3mf", job.model(), model.name);
+        // Within a file name's 255 bytes, as long object names can make it.
+        let name =
+            crate::names::file_name_within(&format!("{}-{}.3mf", job.model(), model.name), 255);
         let path = folders.inbox.join(&name);
         if !path.exists() {
             crate::atomic::write_with(&path, |f| f.write_all(&model.bytes)).map_err(at(&path))?;
