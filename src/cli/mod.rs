@@ -8,6 +8,7 @@ mod cut;
 mod decompose;
 mod flags;
 mod inspect;
+mod jobs;
 mod orient;
 mod print;
 mod progress;
@@ -55,6 +56,10 @@ enum Command {
     Printer(print::PrinterArgs),
     /// Tell the daemon's print queue that the printer's bed is clear.
     Queue(queue::QueueArgs),
+    /// Submit model files to the shared queue (`[queue]`), from any machine.
+    Submit(jobs::SubmitArgs),
+    /// List the shared queue's jobs.
+    Jobs(jobs::JobsArgs),
     /// Slice a result into G-code and measure the support material the cut saves.
     Verify(verify::VerifyArgs),
     /// Run the daemon: every STL dropped into ROOT/inbox comes out in ROOT/outbox.
@@ -126,6 +131,8 @@ pub fn main() -> ExitCode {
         Command::Print(a) => done(print::run_print(a)),
         Command::Printer(a) => done(print::run_printer(a)),
         Command::Queue(a) => done(queue::run(a)),
+        Command::Submit(a) => done(jobs::run_submit(a)),
+        Command::Jobs(a) => done(jobs::run_jobs(a)),
         Command::Verify(a) => done(verify::run(a)),
         Command::Watch(a) => done(watch::run(a)),
     };

@@ -236,6 +236,11 @@ pub const RX_BUFFER: Count = Count::new(16, 65_536).of(" bytes");
 /// Seconds without an ok before the printer is probed (long moves have their own,
 /// longer timeout): below 0.1 s a busy printer is probed continuously.
 pub const OK_TIMEOUT_SECONDS: Span = Span::closed(0.1, 3600.0).of(" seconds");
+/// How long a queue job's lease lasts (s): renewed at a third of it, so a second
+/// leaves room for a slow database, and an hour is longer than any job's silence.
+pub const LEASE_SECONDS: Span = Span::closed(1.0, 3600.0).of(" seconds");
+/// Attempts at a queue job before it fails.
+pub const MAX_ATTEMPTS: Count = Count::new(1, 100);
 /// The largest upload through the HTTP API (MB), as for files in the inbox.
 pub const MAX_UPLOAD_MB: Count = MAX_INPUT_MB;
 /// Seconds one request to a print host may take: a host on the farm's network

@@ -14,6 +14,7 @@
 
 pub mod limits;
 mod printers;
+mod queue;
 mod schema;
 mod toml_errors;
 mod validate;
@@ -25,6 +26,7 @@ mod tests;
 use std::path::Path;
 
 pub use printers::{DEFAULT_PRINTER_NAME, is_printer_name};
+pub use queue::QueueSettings;
 pub use schema::{
     Config, DEFAULT_BUILD_VOLUME_MM, DEFAULT_ROOT, LogFormat, LogLevel, LogSettings, PrinterKind,
     PrinterSettings, SearchSettings, SeedPolicy, SlicerSettings,

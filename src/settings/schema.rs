@@ -61,6 +61,9 @@ pub struct Config {
     /// The status page and HTTP API (`[web]`); off without it.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub web: Option<super::WebSettings>,
+    /// The shared job queue (`[queue]`); without it the daemon works on its folders.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub queue: Option<super::QueueSettings>,
 }
 
 /// The slicer results are sliced with (`[slicer]`).
@@ -143,6 +146,7 @@ impl Default for Config {
             printers: Vec::new(),
             slicer: None,
             web: None,
+            queue: None,
         }
     }
 }

@@ -837,3 +837,39 @@ fn columns_count_characters() {
     assert_eq!(line_col("é = 1", 3), (1, 3));
     assert_eq!(line_col("ab", 99), (1, 3));
 }
+
+#[test]
+fn the_queue_needs_one_way_to_its_database_and_an_outbox() {
+    let section = example_section("queue");
+    let base = format!("{section}outbox = \"/srv/out\"\n");
+    let c = parse(&format!("{base}url = \"postgres://cleave@db/cleave\"\n")).unwrap();
+    let q = c.queue.unwrap();
+    assert_eq!((q.lease_seconds, q.max_attempts), (60.0, 3));
+    assert_eq!(q.connection_url().unwrap(), "postgres://cleave@db/cleave");
+    for (text, needle) in [
+        (base.clone(), "either url"),
+        (
+            format!("{base}url = \"postgres://a@b/c\"\nurl_file = \"/x\"\n"),
+            "not both",
+        ),
+        (
+            format!("{base}url = \"mysql://a@b/c\"\n"),
+            "a PostgreSQL URL",
+        ),
+        (
+            format!("{section}url = \"postgres://a@b/c\"\n"),
+            "'outbox' in [queue]",
+        ),
+        (
+            "[queue]\nurl = \"postgres://a@b/c\"\noutbox = \"/o\"\nlease_seconds = 0.5\n".into(),
+            "'lease_seconds' in [queue]",
+        ),
+        (
+            "[queue]\nurl = \"postgres://a@b/c\"\noutbox = \"/o\"\nmax_attempts = 0\n".into(),
+            "'max_attempts' in [queue]",
+        ),
+    ] {
+        let e = error(&text);
+        assert!(e.contains(needle), "{needle:?} not in {e:?}\n{text}");
+    }
+}

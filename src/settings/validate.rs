@@ -35,6 +35,9 @@ impl Config {
         self.search.validate()?;
         validate_connectors(&self.connectors)?;
         self.validate_farm()?;
+        if let Some(queue) = &self.queue {
+            queue.validate()?;
+        }
         if let Some(web) = &self.web {
             web.validate()?;
         }
@@ -214,6 +217,46 @@ impl PrinterSettings {
             &at("request_timeout_seconds"),
             &limits::REQUEST_TIMEOUT_SECONDS,
             self.request_timeout_seconds,
+        )
+    }
+}
+
+impl super::QueueSettings {
+    /// Checks `[queue]`: one way to the database, a lease, attempts and an outbox.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        require(
+            self.url.is_some() != self.url_file.is_some(),
+            "queue.url",
+            "either url (\"postgres://user@host/db\") or url_file, not both",
+            if self.url.is_some() {
+                "both"
+            } else {
+                "neither"
+            },
+        )?;
+        if let Some(url) = &self.url {
+            require(
+                url.starts_with("postgres://") || url.starts_with("postgresql://"),
+                "queue.url",
+                "a PostgreSQL URL (\"postgres://user@host/db\")",
+                format_args!("{url:?}"),
+            )?;
+        }
+        span(
+            "queue.lease_seconds",
+            &limits::LEASE_SECONDS,
+            self.lease_seconds,
+        )?;
+        count(
+            "queue.max_attempts",
+            &limits::MAX_ATTEMPTS,
+            self.max_attempts,
+        )?;
+        require(
+            !self.outbox.as_os_str().is_empty(),
+            "queue.outbox",
+            "the shared folder results are published into",
+            "nothing",
         )
     }
 }

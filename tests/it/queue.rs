@@ -126,3 +126,81 @@ fn a_job_that_stops_every_worker_fails_after_max_attempts_with_each_reason() {
         assert_eq!(jobs[1].reasons, ["attempt 1: not an STL file"]);
     });
 }
+
+#[test]
+fn cleave_submit_and_cleave_jobs_use_the_configured_queue() {
+    let Some(pg) = postgres() else { return };
+    let url = pg.database("queue_cli");
+    let dir = tempfile::tempdir().unwrap();
+    let url_file = dir.path().join("queue.url");
+    std::fs::write(&url_file, format!("{url}\n")).unwrap();
+    let config = dir.path().join("cleave.toml");
+    std::fs::write(
+        &config,
+        format!(
+            "root = {:?}\n[queue]\nurl_file = {:?}\noutbox = {:?}\n",
+            dir.path().join("root"),
+            url_file,
+            dir.path().join("shared")
+        ),
+    )
+    .unwrap();
+    let sample = crate::util::sample();
+    let out = assert_cmd::Command::cargo_bin("cleave")
+        .unwrap()
+        .arg("submit")
+        .arg(&sample)
+        .arg(&sample)
+        .arg("--config")
+        .arg(&config)
+        .arg("--json")
+        .assert()
+        .success();
+    let ids: serde_json::Value = serde_json::from_slice(&out.get_output().stdout).unwrap();
+    assert_eq!(ids.as_array().unwrap().len(), 2, "{ids}");
+    let out = assert_cmd::Command::cargo_bin("cleave")
+        .unwrap()
+        .args(["jobs", "--json", "--state", "queued", "--config"])
+        .arg(&config)
+        .assert()
+        .success();
+    let jobs: serde_json::Value = serde_json::from_slice(&out.get_output().stdout).unwrap();
+    let jobs = jobs.as_array().unwrap();
+    assert_eq!(jobs.len(), 2);
+    assert_eq!(jobs[0]["name"], "bunny_10pct.stl");
+    assert_eq!(jobs[0]["state"], "queued");
+    for key in [
+        "id",
+        "worker",
+        "attempts",
+        "submitted",
+        "finished",
+        "result",
+        "reasons",
+    ] {
+        assert!(jobs[0].get(key).is_some(), "{key}: {}", jobs[0]);
+    }
+    // A missing file submits nothing and says which.
+    let run = assert_cmd::Command::cargo_bin("cleave")
+        .unwrap()
+        .arg("submit")
+        .arg(&sample)
+        .arg(dir.path().join("missing.stl"))
+        .arg("--config")
+        .arg(&config)
+        .assert()
+        .code(1);
+    let stderr = String::from_utf8_lossy(&run.get_output().stderr).into_owned();
+    assert!(stderr.contains("missing.stl"), "{stderr}");
+    let rt = runtime();
+    let count = rt.block_on(async {
+        Queue::connect(&url)
+            .await
+            .unwrap()
+            .jobs(None)
+            .await
+            .unwrap()
+            .len()
+    });
+    assert_eq!(count, 2);
+}
