@@ -3,12 +3,14 @@
 //! with `FOR UPDATE SKIP LOCKED` under a lease, and each claim raises the job's fence,
 //! so that only the last worker to claim a job can end it.
 
+mod publish;
 mod schema;
 
 use std::time::Duration;
 
 use tokio_postgres::{Client, NoTls};
 
+pub use publish::{publish, published_dir};
 pub use schema::migrate;
 
 /// Why the queue could not be used.
