@@ -2,10 +2,8 @@
 
 use std::path::PathBuf;
 
-use anyhow::Context;
-
 use clap::Args;
-use cleave::input::{DEFAULT_MAX_INPUT_BYTES, Format, read_bytes, read_surface};
+use cleave::input::Format;
 use cleave::mesh::{StlFormat, into_solid, topology};
 use cleave::printability::{best_pose, overhang_area};
 use glam::DVec3;
@@ -27,10 +25,7 @@ pub(crate) struct InspectArgs {
 
 pub(crate) fn run(args: InspectArgs) -> anyhow::Result<()> {
     let opts = args.print.pose_options();
-    let name = args.model.file_name().unwrap_or_default().to_string_lossy();
-    let file = read_bytes(&args.model, DEFAULT_MAX_INPUT_BYTES)
-        .and_then(|bytes| read_surface(&bytes, &name))
-        .with_context(|| args.model.display().to_string())?;
+    let file = super::read_surface_file(&args.model)?;
     let topo = topology(&file.mesh);
     let volume = file.mesh.signed_volume();
     let area = file.mesh.area();

@@ -168,14 +168,18 @@ pub(crate) struct Model {
     pub mesh: Mesh,
 }
 
+/// The surface in the model file at `path`, in any format cleave reads, unrepaired.
+pub(crate) fn read_surface_file(path: &Path) -> anyhow::Result<cleave::input::Surface> {
+    let name = path.file_name().unwrap_or_default().to_string_lossy();
+    cleave::input::read_bytes(path, cleave::input::DEFAULT_MAX_INPUT_BYTES)
+        .and_then(|bytes| cleave::input::read_surface(&bytes, &name))
+        .with_context(|| path.display().to_string())
+}
+
 /// Loads a model that must be a closed solid (inside-out files are turned right).
 pub(crate) fn load_solid(path: &Path) -> anyhow::Result<Model> {
-    // Any format cleave reads, as it comes: these commands show a model, they do not
-    // repair it.
-    let name = path.file_name().unwrap_or_default().to_string_lossy();
-    let file = cleave::input::read_bytes(path, cleave::input::DEFAULT_MAX_INPUT_BYTES)
-        .and_then(|bytes| cleave::input::read_surface(&bytes, &name))
-        .with_context(|| path.display().to_string())?;
+    // These commands show a model as it comes: they do not repair it.
+    let file = read_surface_file(path)?;
     let mesh =
         cleave::mesh::into_solid(file.mesh).with_context(|| format!("{}", path.display()))?;
     Ok(Model {

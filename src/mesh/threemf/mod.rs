@@ -4,6 +4,7 @@
 //! with their placements, the subset every slicer opens. Slicer project metadata
 //! (PrusaSlicer's configs, Bambu's plates) is neither read nor written.
 
+mod archive;
 mod read;
 mod write;
 
