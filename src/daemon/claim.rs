@@ -120,6 +120,18 @@ pub(crate) fn crash_point(step: &str) {
     }
 }
 
+/// Aborts the process when the test-only variable `CLEAVE_TEST_CRASH_ON` is part of the
+/// name of the input a worker starts on: a model that crashes every worker it meets,
+/// for the shared queue's tests.
+pub(crate) fn crash_on_input(name: &str) {
+    if let Some(poison) = std::env::var_os("CLEAVE_TEST_CRASH_ON")
+        && !poison.is_empty()
+        && name.contains(&*poison.to_string_lossy())
+    {
+        std::process::abort();
+    }
+}
+
 /// The job folders under `base` (`work/` or `print/`), oldest first, each with its id
 /// and the input file it holds (the one name not starting with a dot), if any.
 pub(crate) fn claimed_folders(

@@ -326,7 +326,7 @@ fn publish(folders: &Folders, job: &Job) -> Result<(PathBuf, PathBuf), FolderErr
 }
 
 /// Moves the original to `done/` and removes the work folder.
-fn finish(folders: &Folders, job: &Job) -> Result<PathBuf, FolderError> {
+pub fn finish(folders: &Folders, job: &Job) -> Result<PathBuf, FolderError> {
     let input = job.input();
     let original = if input.exists() {
         move_into(&input, &folders.done, &job.name)?

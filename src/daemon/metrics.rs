@@ -36,6 +36,11 @@ struct PrinterLabel {
 }
 
 #[derive(Clone, Debug, Hash, PartialEq, Eq, EncodeLabelSet)]
+struct WorkerLabel {
+    worker: String,
+}
+
+#[derive(Clone, Debug, Hash, PartialEq, Eq, EncodeLabelSet)]
 struct PrinterStateLabel {
     printer: String,
     state: String,
@@ -50,6 +55,9 @@ pub struct Metrics {
     printer_state: Family<PrinterStateLabel, Gauge>,
     lines: Family<PrinterLabel, Counter>,
     resends: Family<PrinterLabel, Counter>,
+    queue_jobs: Family<StateLabel, Gauge>,
+    queue_connected: Gauge,
+    queue_leases: Family<WorkerLabel, Gauge>,
     /// Serialises scrapes: the gauges are set, then encoded.
     scrape: Mutex<()>,
 }
@@ -103,8 +111,29 @@ impl Metrics {
             "Times a serial printer was sent lines again (resend requests and overdue oks)",
             resends.clone(),
         );
+        let queue_jobs = Family::<StateLabel, Gauge>::default();
+        registry.register(
+            "queue_jobs",
+            "Jobs of the shared queue, every worker's, by state (queued, running, done, failed)",
+            queue_jobs.clone(),
+        );
+        let queue_connected = Gauge::default();
+        registry.register(
+            "queue_connected",
+            "1 while the shared queue's database answers, 0 while it does not",
+            queue_connected.clone(),
+        );
+        let queue_leases = Family::<WorkerLabel, Gauge>::default();
+        registry.register(
+            "queue_leases",
+            "Leases held on the shared queue's jobs, by worker",
+            queue_leases.clone(),
+        );
         Metrics {
             registry,
+            queue_jobs,
+            queue_connected,
+            queue_leases,
             jobs,
             jobs_ended,
             job_seconds,
@@ -187,6 +216,30 @@ impl Metrics {
             let _ = self.resends.get_or_create(&PrinterLabel {
                 printer: p.name.clone(),
             });
+        }
+        if let Some(q) = &status.queue {
+            for (state, n) in [
+                ("queued", q.jobs.queued),
+                ("running", q.jobs.running),
+                ("done", q.jobs.done),
+                ("failed", q.jobs.failed),
+            ] {
+                self.queue_jobs
+                    .get_or_create(&StateLabel {
+                        state: state.to_owned(),
+                    })
+                    .set(n);
+            }
+            self.queue_connected.set(i64::from(q.connected));
+            // A worker that holds no lease any more drops out, not keeps its last count.
+            self.queue_leases.clear();
+            for lease in &q.jobs.leases {
+                self.queue_leases
+                    .get_or_create(&WorkerLabel {
+                        worker: lease.worker.clone(),
+                    })
+                    .inc();
+            }
         }
         let mut text = String::new();
         // Writing into a String cannot fail.

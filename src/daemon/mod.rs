@@ -13,5 +13,6 @@ pub mod lock;
 pub mod metrics;
 pub mod printq;
 pub mod service;
+pub mod shared;
 pub mod status;
 pub mod web;

@@ -49,6 +49,9 @@ pub enum DaemonError {
     /// The status page cannot listen, or its token cannot be read.
     #[error("the status page cannot start: {0}")]
     Web(String),
+    /// The shared queue's settings cannot be used.
+    #[error("the shared queue cannot start: {0}")]
+    Queue(String),
 }
 
 /// How often waiting files are looked at again while they settle.
@@ -97,7 +100,12 @@ pub async fn serve(
     config: Config,
     shutdown: impl std::future::Future<Output = ()>,
 ) -> Result<(), DaemonError> {
-    let folders = Folders::new(&config.root);
+    let mut folders = Folders::new(&config.root);
+    // With a shared queue, results are published into its outbox (and the status page
+    // shows them from there).
+    if let Some(queue) = &config.queue {
+        folders.outbox = queue.outbox.clone();
+    }
     if folders.root.exists() && !folders.root.is_dir() {
         return Err(DaemonError::NotAFolder(folders.root.clone()));
     }
@@ -134,6 +142,20 @@ pub async fn serve(
             Arc::clone(&status),
             Arc::clone(&metrics),
         )?)
+    };
+    let config = Arc::new(config);
+    let shared = match &config.queue {
+        Some(settings) => Some(
+            super::shared::start(
+                Arc::clone(&config),
+                settings,
+                folders.clone(),
+                Arc::clone(&status),
+                Arc::clone(&metrics),
+            )
+            .map_err(DaemonError::Queue)?,
+        ),
+        None => None,
     };
     // Models uploaded through the HTTP API, already claimed.
     let (upload_tx, mut upload_rx) = mpsc::unbounded_channel::<Job>();
@@ -181,7 +203,6 @@ pub async fn serve(
     let mut attempts: std::collections::HashMap<String, u32> = Default::default();
     let mut last_status = Instant::now() - STATUS_EVERY;
     let workers = config.workers.max(1);
-    let config = Arc::new(config);
     info!(root = %folders.root.display(), workers, "watching {}", folders.inbox.display());
     let _ = sd_notify::notify(&[sd_notify::NotifyState::Ready]);
 
@@ -222,6 +243,13 @@ pub async fn serve(
                 take(&folders, &status, &mut queue, prints.as_ref(), &path, kind);
             }
         }
+        if let Some(shared) = &shared {
+            // The queue's workers take them, here or on another machine.
+            for job in queue.drain(..) {
+                changed = true;
+                shared.submit(job);
+            }
+        }
         while running.len() < workers {
             let Some(job) = queue.pop_front() else { break };
             running.push(job.clone());
@@ -240,6 +268,9 @@ pub async fn serve(
         }
     }
 
+    if let Some(shared) = &shared {
+        shared.stop().await;
+    }
     let abandoned = running.len();
     // Their slicers go now; the jobs are redone on the next start anyway.
     crate::slicer::stop_all();

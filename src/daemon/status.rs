@@ -48,6 +48,26 @@ pub struct Status {
     /// The print queue, when there are printers.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub prints: Option<PrintsStatus>,
+    /// The shared queue, with `[queue]`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub queue: Option<QueueStatus>,
+}
+
+/// The shared queue's part of `status.json`.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct QueueStatus {
+    /// This daemon's name as a worker.
+    pub worker: String,
+    /// Whether the database answered the last call.
+    pub connected: bool,
+    /// Why not, in one line.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub reason: Option<String>,
+    /// Inputs taken here that wait for the database to take them, oldest first.
+    pub submitting: Vec<String>,
+    /// The jobs of every worker, by state, and every lease held.
+    #[serde(flatten)]
+    pub jobs: crate::queue::Overview,
 }
 
 /// One printer of the farm, as `status.json` shows it.
@@ -286,7 +306,7 @@ impl Status {
 
     /// A job ended or was set aside: it is no longer running, nor set aside from an
     /// earlier attempt.
-    fn forget(&mut self, job: &str) {
+    pub fn forget(&mut self, job: &str) {
         self.running.retain(|r| r.job != job);
         self.set_aside.retain(|r| r.job != job);
     }

@@ -10,15 +10,30 @@ use std::time::Duration;
 
 use tokio_postgres::{Client, NoTls};
 
-pub use publish::{publish, published_dir};
+pub use publish::{already_published, publish, published_dir};
 pub use schema::migrate;
 
 /// Why the queue could not be used.
 #[derive(Debug, thiserror::Error)]
 pub enum QueueError {
     /// The database could not be reached or refused the query.
-    #[error("the queue's database: {0}")]
+    #[error("the queue's database: {}", with_causes(.0))]
     Database(#[from] tokio_postgres::Error),
+}
+
+/// The error and what caused it, in one line: tokio-postgres keeps the cause (a
+/// refused connection, the server's message) out of its own text.
+fn with_causes(e: &tokio_postgres::Error) -> String {
+    let mut text = e.to_string();
+    let mut cause = std::error::Error::source(e);
+    while let Some(c) = cause {
+        let more = c.to_string();
+        if !text.contains(&more) {
+            text = format!("{text}: {more}");
+        }
+        cause = c.source();
+    }
+    text
 }
 
 /// A connection to the queue's database, its tables up to date.
@@ -47,6 +62,38 @@ pub struct JobRow {
     pub result: Option<String>,
     /// Why each failed attempt failed, in order.
     pub reasons: Vec<String>,
+    /// The same, in one line.
+    pub reason: Option<String>,
+}
+
+/// The queue at a glance, for `status.json`, the status page and `/metrics`.
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
+pub struct Overview {
+    /// Jobs waiting for a worker.
+    pub queued: i64,
+    /// Jobs a worker holds (or held, until its lease lapses).
+    pub running: i64,
+    /// Jobs done.
+    pub done: i64,
+    /// Jobs failed.
+    pub failed: i64,
+    /// Every lease held, oldest job first.
+    pub leases: Vec<Lease>,
+}
+
+/// A worker's hold on a job.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct Lease {
+    /// The worker.
+    pub worker: String,
+    /// The job's id.
+    pub job: i64,
+    /// The job's file name.
+    pub name: String,
+    /// Which attempt it is.
+    pub attempt: i32,
+    /// Until the lease lapses unless renewed (negative once it has).
+    pub seconds_left: f64,
 }
 
 /// A job a worker holds: its input and the fence its claim raised.
@@ -79,19 +126,25 @@ impl Queue {
     /// Queues the file `bytes` named `name`; the same content is stored once however
     /// often it is submitted. Returns the job's id.
     pub async fn submit(&self, name: &str, bytes: &[u8]) -> Result<i64, QueueError> {
-        let row = self
-            .client
-            .query_one(
-                "WITH stored AS (
-                     INSERT INTO cleave_inputs (sha256, bytes) VALUES (sha256($1), $1)
-                     ON CONFLICT (sha256) DO NOTHING
-                 )
-                 INSERT INTO cleave_jobs (name, input) VALUES ($2, sha256($1))
-                 RETURNING id",
-                &[&bytes, &name],
-            )
-            .await?;
-        Ok(row.get(0))
+        submit(&self.client, name, bytes, None).await
+    }
+
+    /// [`Queue::submit`], once per `key`: submitting again under a key already used
+    /// returns that job's id and adds nothing. A daemon's inbox submits under a key
+    /// made of its root and its claim, so a crash between submitting a file and moving
+    /// it to `done/` cannot queue the file twice.
+    pub async fn submit_once(
+        &self,
+        name: &str,
+        bytes: &[u8],
+        key: &str,
+    ) -> Result<i64, QueueError> {
+        submit(&self.client, name, bytes, Some(key)).await
+    }
+
+    /// Whether the connection is gone (the server stopped or the network broke).
+    pub fn is_closed(&self) -> bool {
+        self.client.is_closed()
     }
 
     /// Every job in order of submission, or those in `state`.
@@ -116,6 +169,10 @@ impl Queue {
                 submitted: r.get(5),
                 finished: r.get(6),
                 result: r.get(7),
+                reason: {
+                    let reasons: Vec<String> = r.get(8);
+                    (!reasons.is_empty()).then(|| reasons.join("; "))
+                },
                 reasons: r.get(8),
             })
             .collect())
@@ -221,6 +278,118 @@ impl Queue {
             .await?)
     }
 
+    /// Ends a claimed job whose file places several separate models: each model is
+    /// queued as a job of its own (named as given), and the job is done, in one
+    /// statement, so the models are queued once however often the job was claimed.
+    /// Returns the new jobs' ids; `None` when the claim is no longer the latest.
+    pub async fn split(
+        &self,
+        job: &Claimed,
+        models: &[(String, Vec<u8>)],
+    ) -> Result<Option<Vec<i64>>, QueueError> {
+        let names: Vec<&str> = models.iter().map(|(n, _)| n.as_str()).collect();
+        let bytes: Vec<&[u8]> = models.iter().map(|(_, b)| b.as_slice()).collect();
+        let result = format!("split into {} models, one job each", models.len());
+        let rows = self
+            .client
+            .query(
+                "WITH parent AS (
+                     UPDATE cleave_jobs SET state = 'done', result = $3, finished = now(),
+                            lease_until = NULL
+                     WHERE id = $1 AND fence = $2 AND state = 'running'
+                     RETURNING id
+                 ), stored AS (
+                     INSERT INTO cleave_inputs (sha256, bytes)
+                     SELECT sha256(b), b FROM unnest($5::bytea[]) AS m(b)
+                     WHERE EXISTS (SELECT 1 FROM parent)
+                     ON CONFLICT (sha256) DO NOTHING
+                 ), added AS (
+                     INSERT INTO cleave_jobs (name, input, submit_key)
+                     SELECT n, sha256(b), format('split:%s:%s', $1, k)
+                     FROM unnest($4::text[], $5::bytea[]) WITH ORDINALITY AS m(n, b, k)
+                     WHERE EXISTS (SELECT 1 FROM parent)
+                     ON CONFLICT (submit_key) DO NOTHING
+                     RETURNING id
+                 )
+                 SELECT id FROM added ORDER BY id",
+                &[&job.id, &job.fence, &result, &names, &bytes],
+            )
+            .await?;
+        // Models are added only with the job's end, and a job ends once: no rows means
+        // the claim did not hold.
+        Ok((!rows.is_empty()).then(|| rows.iter().map(|r| r.get(0)).collect()))
+    }
+
+    /// Hands a claimed job back to the queue, if the claim is still the latest. Without
+    /// a reason (the worker is stopping) the attempt does not count; with one (the
+    /// worker could not end it for a cause outside its input, like a full disk) it does,
+    /// and a job out of attempts fails.
+    pub async fn give_back(
+        &self,
+        job: &Claimed,
+        reason: Option<&str>,
+        max_attempts: i32,
+    ) -> Result<bool, QueueError> {
+        let n = self
+            .client
+            .execute(
+                "UPDATE cleave_jobs SET
+                     state = CASE WHEN $3::text IS NOT NULL AND attempts >= $4
+                                  THEN 'failed' ELSE 'queued' END,
+                     finished = CASE WHEN $3::text IS NOT NULL AND attempts >= $4
+                                     THEN now() END,
+                     reasons = CASE WHEN $3::text IS NULL THEN reasons
+                                    ELSE reasons || format('attempt %s: %s', attempts, $3) END,
+                     attempts = CASE WHEN $3::text IS NULL THEN attempts - 1 ELSE attempts END,
+                     lease_until = NULL
+                 WHERE id = $1 AND fence = $2 AND state = 'running'",
+                &[&job.id, &job.fence, &reason, &max_attempts],
+            )
+            .await?;
+        Ok(n == 1)
+    }
+
+    /// How many jobs are in each state, and the leases held now.
+    pub async fn overview(&self) -> Result<Overview, QueueError> {
+        let counts = self
+            .client
+            .query(
+                "SELECT state, count(*) FROM cleave_jobs GROUP BY state",
+                &[],
+            )
+            .await?;
+        let mut overview = Overview::default();
+        for row in counts {
+            let n: i64 = row.get(1);
+            match row.get::<_, &str>(0) {
+                "queued" => overview.queued = n,
+                "running" => overview.running = n,
+                "done" => overview.done = n,
+                _ => overview.failed = n,
+            }
+        }
+        let leases = self
+            .client
+            .query(
+                "SELECT worker, id, name, attempts,
+                        extract(epoch FROM lease_until - now())::float8
+                 FROM cleave_jobs WHERE state = 'running' ORDER BY id",
+                &[],
+            )
+            .await?;
+        overview.leases = leases
+            .iter()
+            .map(|r| Lease {
+                worker: r.get::<_, Option<String>>(0).unwrap_or_default(),
+                job: r.get(1),
+                name: r.get(2),
+                attempt: r.get(3),
+                seconds_left: r.get::<_, Option<f64>>(4).unwrap_or(0.0),
+            })
+            .collect();
+        Ok(overview)
+    }
+
     /// How many inputs are stored (each content once).
     pub async fn stored_inputs(&self) -> Result<i64, QueueError> {
         Ok(self
@@ -229,4 +398,33 @@ impl Queue {
             .await?
             .get(0))
     }
+}
+
+/// Stores `bytes` once by content and adds a job for them, unless `key` names a job
+/// already added (whose id is returned).
+async fn submit(
+    client: &impl tokio_postgres::GenericClient,
+    name: &str,
+    bytes: &[u8],
+    key: Option<&str>,
+) -> Result<i64, QueueError> {
+    // The last SELECT sees the table as it was before this statement: it finds the
+    // job only when the key was used by an earlier submission.
+    let row = client
+        .query_one(
+            "WITH stored AS (
+                 INSERT INTO cleave_inputs (sha256, bytes) VALUES (sha256($1), $1)
+                 ON CONFLICT (sha256) DO NOTHING
+             ), added AS (
+                 INSERT INTO cleave_jobs (name, input, submit_key) VALUES ($2, sha256($1), $3)
+                 ON CONFLICT (submit_key) DO NOTHING
+                 RETURNING id
+             )
+             SELECT id FROM added
+             UNION ALL SELECT id FROM cleave_jobs WHERE $3::text IS NOT NULL AND submit_key = $3
+             LIMIT 1",
+            &[&bytes, &name, &key],
+        )
+        .await?;
+    Ok(row.get(0))
 }

@@ -29,7 +29,8 @@ const MIGRATIONS: &[(i32, &str)] = &[(
         reasons text[] NOT NULL DEFAULT '{}',
         submitted timestamptz NOT NULL DEFAULT now(),
         finished timestamptz,
-        result text
+        result text,
+        submit_key text UNIQUE
     );
     CREATE INDEX cleave_jobs_waiting ON cleave_jobs (id) WHERE state IN ('queued', 'running');
     ",
@@ -39,6 +40,9 @@ const MIGRATIONS: &[(i32, &str)] = &[(
 pub async fn migrate(client: &mut Client) -> Result<usize, tokio_postgres::Error> {
     let tx = client.transaction().await?;
     tx.execute("SELECT pg_advisory_xact_lock($1)", &[&MIGRATION_LOCK])
+        .await?;
+    // Not the notice that the table exists, at every start.
+    tx.batch_execute("SET LOCAL client_min_messages = warning")
         .await?;
     tx.batch_execute(
         "CREATE TABLE IF NOT EXISTS cleave_migrations (

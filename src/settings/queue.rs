@@ -23,6 +23,9 @@ pub struct QueueSettings {
     pub max_attempts: u32,
     /// Shared storage results are published into, whole or not at all.
     pub outbox: PathBuf,
+    /// This daemon's name as a worker (default: `<host>:<process id>`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub worker: Option<String>,
 }
 
 impl Default for QueueSettings {
@@ -33,6 +36,7 @@ impl Default for QueueSettings {
             lease_seconds: 60.0,
             max_attempts: 3,
             outbox: PathBuf::new(),
+            worker: None,
         }
     }
 }

@@ -143,6 +143,18 @@ impl Daemon {
         }
     }
 
+    /// Whether the daemon has exited by itself (it is then waited for).
+    pub(crate) fn exited(&mut self) -> bool {
+        match self.child.as_mut().map(|c| c.try_wait().unwrap()) {
+            Some(Some(_)) => {
+                self.child = None;
+                true
+            }
+            Some(None) => false,
+            None => true,
+        }
+    }
+
     /// Sends a signal to the daemon and waits for it to exit; returns how long it took.
     pub(crate) fn signal(&mut self, sig: &str) -> Duration {
         let mut child = self.child.take().expect("running");

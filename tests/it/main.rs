@@ -42,6 +42,8 @@ mod printer_sim;
 mod queue;
 /// Models that are almost solids: repaired, reported, cut into closed pieces.
 mod repair;
+/// Daemons sharing one queue, killed at random and the database stopped meanwhile.
+mod shared_queue;
 /// The assembly sheet: pictures, steps, engraved numbers, a real browser.
 mod sheet;
 /// Real PrusaSlicer: `cleave verify`, support saved, failing slicers, drop to printer.

@@ -7,7 +7,7 @@
 use std::os::unix::process::CommandExt;
 use std::path::PathBuf;
 use std::process::{Command, Stdio};
-use std::sync::OnceLock;
+use std::sync::{Mutex, OnceLock};
 use std::time::{Duration, Instant};
 
 use crate::hosts::free_port;
@@ -16,7 +16,11 @@ use crate::hosts::free_port;
 pub(crate) struct Postgres {
     /// Its port on 127.0.0.1.
     pub(crate) port: u16,
-    _data: tempfile::TempDir,
+    bin: PathBuf,
+    user: Option<(u32, u32)>,
+    /// The postmaster's process id while it runs.
+    pid: Mutex<Option<i32>>,
+    data: tempfile::TempDir,
 }
 
 impl Postgres {
@@ -35,6 +39,63 @@ impl Postgres {
         assert!(out.status.success(), "{out:?}");
         format!("postgres://cleave@127.0.0.1:{}/{name}", self.port)
     }
+
+    /// Stops the server as an operator would (a fast shutdown: every connection is
+    /// cut) and waits until it is gone.
+    pub(crate) fn stop(&self) {
+        let pid = self.pid.lock().unwrap().take().expect("running");
+        unsafe {
+            libc::kill(pid, libc::SIGINT);
+            libc::waitpid(pid, std::ptr::null_mut(), 0);
+        }
+    }
+
+    /// Starts the server again on its port, with its data, after [`Postgres::stop`].
+    pub(crate) fn start(&self) {
+        let mut server = Command::new(self.bin.join("postgres"));
+        server
+            .arg("-D")
+            .arg(self.data.path().join("db"))
+            .args([
+                "-p",
+                &self.port.to_string(),
+                "-c",
+                "listen_addresses=127.0.0.1",
+            ])
+            .arg("-k")
+            .arg(self.data.path())
+            .args(["-c", "fsync=off"])
+            .stdout(Stdio::null())
+            .stderr(Stdio::null());
+        if let Some((uid, gid)) = self.user {
+            server.uid(uid).gid(gid);
+        }
+        // SAFETY: prctl only sets a flag of the new process; it runs after the user is
+        // changed, which would otherwise clear it.
+        unsafe {
+            server.pre_exec(|| {
+                libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGKILL);
+                Ok(())
+            });
+        }
+        *self.pid.lock().unwrap() = Some(spawn_for_the_binary(server));
+        let start = Instant::now();
+        while std::net::TcpStream::connect(("127.0.0.1", self.port)).is_err() {
+            assert!(
+                start.elapsed() < Duration::from_secs(30),
+                "PostgreSQL did not listen in 30 s"
+            );
+            std::thread::sleep(Duration::from_millis(50));
+        }
+    }
+}
+
+impl Drop for Postgres {
+    fn drop(&mut self) {
+        if self.pid.lock().unwrap().is_some() {
+            self.stop();
+        }
+    }
 }
 
 fn binaries() -> Option<PathBuf> {
@@ -51,10 +112,11 @@ fn binaries() -> Option<PathBuf> {
 /// The shared server, or `None` (a skip) where PostgreSQL is not installed.
 pub(crate) fn postgres() -> Option<&'static Postgres> {
     static SERVER: OnceLock<Option<Postgres>> = OnceLock::new();
-    SERVER.get_or_init(start).as_ref()
+    SERVER.get_or_init(own_postgres).as_ref()
 }
 
-fn start() -> Option<Postgres> {
+/// A server of the caller's own, which it may stop and start; `None` as [`postgres`].
+pub(crate) fn own_postgres() -> Option<Postgres> {
     let Some(bin) = binaries() else {
         assert!(
             std::env::var_os("CLEAVE_REQUIRE_POSTGRES").is_none(),
@@ -76,61 +138,36 @@ fn start() -> Option<Postgres> {
     if let Some((uid, gid)) = user {
         std::os::unix::fs::chown(data.path(), Some(uid), Some(gid)).unwrap();
     }
-    let as_user = |mut c: Command| {
-        if let Some((uid, gid)) = user {
-            c.uid(uid).gid(gid);
-        }
-        c
-    };
-    let dir = data.path().join("db");
     let mut initdb = Command::new(bin.join("initdb"));
     initdb
         .args(["-A", "trust", "-U", "cleave", "--no-sync", "-D"])
-        .arg(&dir)
+        .arg(data.path().join("db"))
         .stdout(Stdio::null());
-    let out = as_user(initdb).output().expect("initdb");
+    if let Some((uid, gid)) = user {
+        initdb.uid(uid).gid(gid);
+    }
+    let out = initdb.output().expect("initdb");
     assert!(out.status.success(), "initdb: {out:?}");
-    let port = free_port();
-    let mut server = Command::new(bin.join("postgres"));
-    server
-        .arg("-D")
-        .arg(&dir)
-        .args(["-p", &port.to_string(), "-c", "listen_addresses=127.0.0.1"])
-        .arg("-k")
-        .arg(data.path())
-        .args(["-c", "fsync=off"])
-        .stdout(Stdio::null())
-        .stderr(Stdio::null());
-    let mut server = as_user(server);
-    // SAFETY: prctl only sets a flag of the new process; it runs after the user is
-    // changed, which would otherwise clear it.
-    unsafe {
-        server.pre_exec(|| {
-            libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGKILL);
-            Ok(())
-        });
-    }
-    spawn_for_the_binary(server);
-    let start = Instant::now();
-    while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
-        assert!(
-            start.elapsed() < Duration::from_secs(30),
-            "PostgreSQL did not listen in 30 s"
-        );
-        std::thread::sleep(Duration::from_millis(50));
-    }
-    Some(Postgres { port, _data: data })
+    let server = Postgres {
+        port: free_port(),
+        bin,
+        user,
+        pid: Mutex::new(None),
+        data,
+    };
+    server.start();
+    Some(server)
 }
 
 /// Starts `command` from a thread that never ends, so that the child's death signal
-/// fires only when the test binary exits.
-fn spawn_for_the_binary(mut command: Command) {
+/// fires only when the test binary exits; returns its process id.
+fn spawn_for_the_binary(mut command: Command) -> i32 {
     let (tx, rx) = std::sync::mpsc::channel();
     std::thread::spawn(move || {
-        let _ = tx.send(command.spawn().map(|_| ()));
+        let _ = tx.send(command.spawn().map(|c| c.id() as i32));
         loop {
             std::thread::park();
         }
     });
-    rx.recv().unwrap().expect("cannot start PostgreSQL");
+    rx.recv().unwrap().expect("cannot start PostgreSQL")
 }

@@ -81,3 +81,36 @@ pub fn cuboid(lo: DVec3, hi: DVec3) -> Mesh {
     assert!(m.signed_volume() > 0.0);
     m
 }
+
+/// A closed torus lying flat (axis along z), wound outward: the underside of its tube
+/// overhangs, so it is a model the search has work on.
+pub fn torus(big: f64, small: f64, around: u32, across: u32) -> Mesh {
+    let tau = std::f64::consts::TAU;
+    let mut v = Vec::new();
+    for i in 0..around {
+        let u = tau * f64::from(i) / f64::from(around);
+        for j in 0..across {
+            let w = tau * f64::from(j) / f64::from(across);
+            let r = big + small * w.cos();
+            v.push(DVec3::new(
+                r * u.cos(),
+                r * u.sin(),
+                small * w.sin() + small,
+            ));
+        }
+    }
+    let at = |i: u32, j: u32| (i % around) * across + (j % across);
+    let mut f = Vec::new();
+    for i in 0..around {
+        for j in 0..across {
+            let (a, b, c, d) = (at(i, j), at(i + 1, j), at(i + 1, j + 1), at(i, j + 1));
+            f.push([a, b, c]);
+            f.push([a, c, d]);
+        }
+    }
+    let mut m = Mesh::new(v, f).unwrap();
+    if m.signed_volume() < 0.0 {
+        m.flip_winding();
+    }
+    m
+}
