@@ -38,13 +38,16 @@ pub(crate) struct JobsArgs {
     json: bool,
 }
 
-fn queue_settings(config: &std::path::Path) -> anyhow::Result<QueueSettings> {
-    Config::load(config)?.queue.with_context(|| {
+/// The configuration at `path` and its `[queue]`.
+fn with_queue(path: &std::path::Path) -> anyhow::Result<(Config, QueueSettings)> {
+    let config = Config::load(path)?;
+    let queue = config.queue.clone().with_context(|| {
         format!(
             "{} has no [queue]: there is no shared queue to use",
-            config.display()
+            path.display()
         )
-    })
+    })?;
+    Ok((config, queue))
 }
 
 fn runtime() -> anyhow::Result<tokio::runtime::Runtime> {
@@ -62,11 +65,11 @@ async fn connect(settings: &QueueSettings) -> anyhow::Result<Queue> {
 
 /// Runs `cleave submit`: every file's bytes into the queue, one job id each.
 pub(crate) fn run_submit(args: SubmitArgs) -> anyhow::Result<()> {
-    let settings = queue_settings(&args.config)?;
+    let (config, settings) = with_queue(&args.config)?;
     // Read every file first: nothing is submitted when one of them cannot be read.
     let mut files = Vec::with_capacity(args.models.len());
     for path in &args.models {
-        let bytes = cleave::input::read_bytes(path, cleave::input::DEFAULT_MAX_INPUT_BYTES)
+        let bytes = cleave::input::read_bytes(path, config.max_input_bytes())
             .with_context(|| path.display().to_string())?;
         let name = path
             .file_name()
@@ -93,7 +96,7 @@ pub(crate) fn run_submit(args: SubmitArgs) -> anyhow::Result<()> {
 
 /// Runs `cleave jobs`: the queue's jobs, oldest first.
 pub(crate) fn run_jobs(args: JobsArgs) -> anyhow::Result<()> {
-    let settings = queue_settings(&args.config)?;
+    let (_, settings) = with_queue(&args.config)?;
     runtime()?.block_on(async {
         let queue = connect(&settings).await?;
         let jobs = queue.jobs(args.state.as_deref()).await?;

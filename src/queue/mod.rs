@@ -21,6 +21,16 @@ pub enum QueueError {
     Database(#[from] tokio_postgres::Error),
 }
 
+impl QueueError {
+    /// Whether the database answered and refused the statement (as opposed to not
+    /// answering): asking again would be refused again.
+    pub fn is_refused(&self) -> bool {
+        match self {
+            QueueError::Database(e) => e.as_db_error().is_some(),
+        }
+    }
+}
+
 /// The error and what caused it, in one line: tokio-postgres keeps the cause (a
 /// refused connection, the server's message) out of its own text.
 fn with_causes(e: &tokio_postgres::Error) -> String {

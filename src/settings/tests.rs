@@ -868,6 +868,10 @@ fn the_queue_needs_one_way_to_its_database_and_an_outbox() {
             "[queue]\nurl = \"postgres://a@b/c\"\noutbox = \"/o\"\nmax_attempts = 0\n".into(),
             "'max_attempts' in [queue]",
         ),
+        (
+            format!("{base}url = \"postgres://a@b/c\"\nworker = \"two\\nlines\"\n"),
+            "'worker' in [queue]",
+        ),
     ] {
         let e = error(&text);
         assert!(e.contains(needle), "{needle:?} not in {e:?}\n{text}");

@@ -252,6 +252,16 @@ impl super::QueueSettings {
             &limits::MAX_ATTEMPTS,
             self.max_attempts,
         )?;
+        if let Some(worker) = &self.worker {
+            require(
+                !worker.trim().is_empty()
+                    && worker.len() <= 100
+                    && !worker.chars().any(char::is_control),
+                "queue.worker",
+                "a name of up to 100 characters, on one line",
+                format_args!("{worker:?}"),
+            )?;
+        }
         require(
             !self.outbox.as_os_str().is_empty(),
             "queue.outbox",

@@ -40,6 +40,19 @@ impl Postgres {
         format!("postgres://cleave@127.0.0.1:{}/{name}", self.port)
     }
 
+    /// Runs `sql` in database `name`, as an operator would with psql.
+    pub(crate) fn psql(&self, name: &str, sql: &str) {
+        let out = Command::new("psql")
+            .arg(format!(
+                "host=127.0.0.1 port={} user=cleave dbname={name}",
+                self.port
+            ))
+            .args(["-q", "-v", "ON_ERROR_STOP=1", "-c", sql])
+            .output()
+            .expect("psql");
+        assert!(out.status.success(), "{out:?}");
+    }
+
     /// Stops the server as an operator would (a fast shutdown: every connection is
     /// cut) and waits until it is gone.
     pub(crate) fn stop(&self) {

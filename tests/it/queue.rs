@@ -5,6 +5,7 @@ use std::time::Duration;
 
 use cleave::queue::Queue;
 
+use crate::daemon::Daemon;
 use crate::postgres::postgres;
 
 fn runtime() -> tokio::runtime::Runtime {
@@ -203,4 +204,210 @@ fn cleave_submit_and_cleave_jobs_use_the_configured_queue() {
             .len()
     });
     assert_eq!(count, 2);
+}
+
+/// `[queue]` for a daemon on `url`, publishing into `outbox`, as worker `prep-1`.
+fn queue_section(url: &str, outbox: &std::path::Path) -> String {
+    format!(
+        "[queue]\nurl = {url:?}\noutbox = {:?}\nworker = \"prep-1\"\nlease_seconds = 5.0\n",
+        outbox.display().to_string()
+    )
+}
+
+#[test]
+fn the_lease_shows_in_the_status_metrics_and_page_and_sigterm_hands_the_job_back() {
+    let Some(pg) = postgres() else { return };
+    let url = pg.database("queue_status");
+    let dir = tempfile::tempdir().unwrap();
+    let port = crate::hosts::free_port();
+    // A search long enough to be looked at while it runs.
+    let config = format!(
+        "settle_seconds = 0.2\n[search]\nmethod = \"moga\"\npopulation = 50\ngenerations = 400\n\
+         [web]\nlisten = \"127.0.0.1:{port}\"\n{}",
+        queue_section(&url, &dir.path().join("shared"))
+    );
+    let root = dir.path().join("root");
+    std::fs::create_dir_all(&root).unwrap();
+    let mut d = Daemon::start(&root, &config);
+    crate::daemon::drop_file(&d, &crate::util::sample(), "bunny.stl");
+    d.wait_for("the lease in status.json", Duration::from_secs(30), |d| {
+        d.status().is_some_and(|s| {
+            s["queue"]["leases"][0]["worker"] == "prep-1" && s["running"][0]["file"] == "bunny.stl"
+        })
+    });
+    let status = d.status().unwrap();
+    assert_eq!(status["queue"]["connected"], true, "{status}");
+    assert_eq!(status["queue"]["running"], 1, "{status}");
+    assert_eq!(status["queue"]["leases"][0]["name"], "bunny.stl");
+    // Submitted, so the original is in done/ while the job runs.
+    assert_eq!(d.names("done"), ["bunny.stl"]);
+    let base = format!("http://127.0.0.1:{port}");
+    let (code, metrics) = crate::hosts::http("GET", &format!("{base}/metrics"), &[], b"").unwrap();
+    assert_eq!(code, 200);
+    for line in [
+        "cleave_queue_connected 1",
+        "cleave_queue_jobs{state=\"running\"} 1",
+        "cleave_queue_leases{worker=\"prep-1\"} 1",
+    ] {
+        assert!(metrics.contains(line), "{line} in:\n{metrics}");
+    }
+    let (_, page) = crate::hosts::http("GET", &format!("{base}/"), &[], b"").unwrap();
+    assert!(page.contains("Shared queue"), "{page}");
+    // Stopping hands the job back at once, without spending an attempt on it.
+    d.signal("-TERM");
+    let rt = runtime();
+    let jobs = rt.block_on(async {
+        Queue::connect(&url)
+            .await
+            .unwrap()
+            .jobs(None)
+            .await
+            .unwrap()
+    });
+    assert_eq!(jobs.len(), 1);
+    assert_eq!(
+        (jobs[0].state.as_str(), jobs[0].attempts),
+        ("queued", 0),
+        "{jobs:?}"
+    );
+    assert!(jobs[0].reasons.is_empty(), "{jobs:?}");
+}
+
+#[test]
+fn a_3mf_of_two_models_becomes_two_jobs_and_a_broken_file_fails_with_its_reason() {
+    let Some(pg) = postgres() else { return };
+    let url = pg.database("queue_split");
+    let dir = tempfile::tempdir().unwrap();
+    let shared = dir.path().join("shared");
+    let root = dir.path().join("root");
+    std::fs::create_dir_all(&root).unwrap();
+    let d = Daemon::start(
+        &root,
+        &format!("{}{}", crate::daemon::QUICK, queue_section(&url, &shared)),
+    );
+    // Two cubes apart, as one 3MF: two models.
+    let cube = |x: f64| {
+        let mut m = cleave::mesh::parse_stl(&crate::daemon::cube_stl(10.0))
+            .unwrap()
+            .mesh;
+        m.translate(glam::DVec3::new(x, 0.0, 0.0));
+        m
+    };
+    let (a, b) = (cube(0.0), cube(40.0));
+    let placed = |name, mesh| cleave::mesh::threemf::Placed {
+        name,
+        mesh,
+        rotation: glam::DMat3::IDENTITY,
+        translation: glam::DVec3::ZERO,
+    };
+    let mut bytes = std::io::Cursor::new(Vec::new());
+    cleave::mesh::threemf::write_3mf(&mut bytes, &[placed("left", &a), placed("right", &b)])
+        .unwrap();
+    let pair = dir.path().join("pair.3mf");
+    std::fs::write(&pair, bytes.into_inner()).unwrap();
+    crate::daemon::drop_file(&d, &pair, "pair.3mf");
+    let broken = dir.path().join("broken.stl");
+    std::fs::write(&broken, b"solid x\nfacet nonsense\n").unwrap();
+    crate::daemon::drop_file(&d, &broken, "broken.stl");
+    let rt = runtime();
+    let ended = |jobs: &[cleave::queue::JobRow]| {
+        jobs.len() == 4
+            && jobs
+                .iter()
+                .all(|j| j.state == "done" || j.state == "failed")
+    };
+    let start = std::time::Instant::now();
+    let jobs = loop {
+        let jobs = rt.block_on(async {
+            Queue::connect(&url)
+                .await
+                .unwrap()
+                .jobs(None)
+                .await
+                .unwrap()
+        });
+        if ended(&jobs) {
+            break jobs;
+        }
+        assert!(
+            start.elapsed() < Duration::from_secs(60),
+            "{jobs:?}\n{}",
+            d.log()
+        );
+        std::thread::sleep(Duration::from_millis(200));
+    };
+    let by_name = |n: &str| jobs.iter().find(|j| j.name == n).unwrap();
+    let parent = by_name("pair.3mf");
+    assert_eq!(parent.state, "done");
+    assert_eq!(
+        parent.result.as_deref(),
+        Some("split into 2 models, one job each")
+    );
+    for (name, stem) in [
+        ("pair-left.3mf", "pair-left"),
+        ("pair-right.3mf", "pair-right"),
+    ] {
+        let j = by_name(name);
+        assert_eq!(j.state, "done", "{j:?}");
+        let result = shared.join(format!("{:06}-{stem}", j.id));
+        assert_eq!(j.result.as_deref(), Some(result.to_str().unwrap()));
+        crate::daemon::assert_result(&result);
+    }
+    let failed = by_name("broken.stl");
+    assert_eq!(failed.state, "failed");
+    assert_eq!(failed.attempts, 1);
+    let reason = failed.reason.as_deref().unwrap();
+    assert!(
+        reason.starts_with("attempt 1: ") && reason.contains("STL"),
+        "{reason}"
+    );
+    // Both originals went to done/: the queue holds what became of them.
+    assert_eq!(d.names("done"), ["broken.stl", "pair.3mf"]);
+}
+
+#[test]
+fn a_file_the_database_refuses_fails_with_the_reason_and_the_next_goes_on() {
+    let Some(pg) = postgres() else { return };
+    let url = pg.database("queue_refused");
+    let dir = tempfile::tempdir().unwrap();
+    let root = dir.path().join("root");
+    std::fs::create_dir_all(&root).unwrap();
+    let d = Daemon::start(
+        &root,
+        &format!(
+            "{}{}",
+            crate::daemon::QUICK,
+            queue_section(&url, &dir.path().join("shared"))
+        ),
+    );
+    d.wait_for("the tables", Duration::from_secs(10), |d| {
+        d.status().is_some_and(|s| s["queue"]["connected"] == true)
+    });
+    // A rule of the operator's that this daemon cannot satisfy by asking again.
+    pg.psql(
+        "queue_refused",
+        "CREATE FUNCTION no_drafts() RETURNS trigger LANGUAGE plpgsql AS $$
+         BEGIN
+             IF NEW.name LIKE 'draft%' THEN RAISE EXCEPTION 'no drafts in this farm'; END IF;
+             RETURN NEW;
+         END $$;
+         CREATE TRIGGER no_drafts BEFORE INSERT ON cleave_jobs
+         FOR EACH ROW EXECUTE FUNCTION no_drafts();",
+    );
+    let cube = dir.path().join("cube.stl");
+    std::fs::write(&cube, crate::daemon::cube_stl(10.0)).unwrap();
+    crate::daemon::drop_file(&d, &cube, "draft.stl");
+    d.wait_for("the refusal", Duration::from_secs(20), |d| {
+        d.names("failed").len() == 2
+    });
+    crate::daemon::drop_file(&d, &cube, "final.stl");
+    d.wait_for("the next file submitted", Duration::from_secs(20), |d| {
+        d.names("done") == ["final.stl"]
+    });
+    assert_eq!(d.names("failed"), ["draft.stl", "draft.stl.error.txt"]);
+    let note = std::fs::read_to_string(d.dir("failed").join("draft.stl.error.txt")).unwrap();
+    assert!(
+        note.contains("the queue refused it") && note.contains("no drafts in this farm"),
+        "{note}"
+    );
 }

@@ -26,6 +26,17 @@ pub struct Health {
     pub reason: Option<String>,
 }
 
+/// Why a call did not return.
+#[derive(Clone, Debug, thiserror::Error)]
+pub enum Failure {
+    /// The database did not answer (down, unreachable, too slow): worth asking again.
+    #[error("{0}")]
+    Unreachable(String),
+    /// The database answered and refused the statement: it would refuse it again.
+    #[error("{0}")]
+    Refused(String),
+}
+
 /// A connection that is made again when it breaks.
 pub struct Link {
     url: String,
@@ -53,7 +64,7 @@ impl Link {
 
     /// Runs `call` on the connection (made first if there is none), within
     /// [`CALL_TIMEOUT`]; why it could not, in one line.
-    pub async fn call<T, F, Fut>(&self, call: F) -> Result<T, String>
+    pub async fn call<T, F, Fut>(&self, call: F) -> Result<T, Failure>
     where
         F: FnOnce(Arc<Queue>) -> Fut,
         Fut: Future<Output = Result<T, QueueError>>,
@@ -66,6 +77,10 @@ impl Link {
             Ok(Ok(value)) => {
                 self.up();
                 Ok(value)
+            }
+            Ok(Err(e)) if e.is_refused() => {
+                self.up();
+                Err(Failure::Refused(e.to_string()))
             }
             Ok(Err(e)) => Err(self.down(e.to_string())),
             Err(_) => {
@@ -111,7 +126,7 @@ impl Link {
     }
 
     /// Notes that the database did not answer; returns why.
-    fn down(&self, why: String) -> String {
+    fn down(&self, why: String) -> Failure {
         let mut health = self.health.lock().unwrap_or_else(|p| p.into_inner());
         if health.connected || health.reason.is_none() {
             warn!(
@@ -122,6 +137,6 @@ impl Link {
             connected: false,
             reason: Some(why.clone()),
         };
-        why
+        Failure::Unreachable(why)
     }
 }

@@ -23,7 +23,7 @@ use std::time::Duration;
 use tokio::sync::{mpsc, watch};
 use tracing::{error, info, warn};
 
-use self::link::Link;
+use self::link::{Failure, Link};
 use self::work::Worked;
 use super::folders::{Folders, at};
 use super::job::{self, Job};
@@ -32,10 +32,15 @@ use super::status::{QueueStatus, Status};
 use crate::queue::Claimed;
 use crate::settings::{Config, QueueSettings};
 
-/// How often a free worker asks for a job, and the status is refreshed.
+/// How often a free worker asks for a job.
 const CLAIM_EVERY: Duration = Duration::from_secs(1);
+/// How often jobs out of attempts are failed, and the queue's counts and leases read
+/// for the status (they count the whole table): not at every claim.
+const OVERVIEW_EVERY: Duration = Duration::from_secs(5);
 /// How long to wait before asking an absent database again.
 const RETRY_EVERY: Duration = Duration::from_secs(1);
+/// The largest input submitted: PostgreSQL holds at most 1 GB in one value.
+const MAX_STORED_BYTES: usize = 1000 << 20;
 /// Longest wait at stop for the database to take back the jobs held.
 const GIVE_BACK_WITHIN: Duration = Duration::from_secs(3);
 
@@ -201,34 +206,54 @@ async fn submit_loop(
 async fn submit_one(ctx: &Context, job: &Job) -> bool {
     let max = ctx.config.max_input_bytes();
     let input = job.input();
-    let bytes = match tokio::task::spawn_blocking(move || crate::input::read_bytes(&input, max))
-        .await
-    {
-        Ok(Ok(bytes)) => bytes,
-        Ok(Err(e)) => {
+    let bytes =
+        match tokio::task::spawn_blocking(move || crate::input::read_bytes(&input, max)).await {
+            Ok(Ok(bytes)) => bytes,
             // Too large or unreadable here: no worker could do better with it.
-            let reason = e.to_string();
-            match job::fail(&ctx.folders, job, &reason) {
-                Ok(to) => {
-                    warn!(job = %job.id, file = %job.name, reason = %reason, "failed");
-                    ctx.with_status(|s| s.fail(None, &job.name, &reason, &to));
-                }
-                Err(e) => error!(job = %job.id, file = %job.name, "cannot move to failed/: {e}"),
-            }
-            return true;
-        }
-        Err(_) => return false,
-    };
+            Ok(Err(e)) => return fail_input(ctx, job, e.to_string()),
+            Err(_) => return false,
+        };
+    if bytes.len() > MAX_STORED_BYTES {
+        return fail_input(
+            ctx,
+            job,
+            format!(
+                "the file is {} MB, more than the {} MB the queue's database stores in one value",
+                bytes.len() >> 20,
+                MAX_STORED_BYTES >> 20
+            ),
+        );
+    }
     let key = format!("{}/{}", ctx.origin, job.id);
     let submitted = ctx
         .link
         .call(|q| async move { q.submit_once(&job.name, &bytes, &key).await })
         .await;
-    let Ok(id) = submitted else { return false };
+    let id = match submitted {
+        Ok(id) => id,
+        // Asking again would be refused again, and hold up every file behind it.
+        Err(Failure::Refused(why)) => {
+            return fail_input(ctx, job, format!("the queue refused it: {why}"));
+        }
+        Err(Failure::Unreachable(_)) => return false,
+    };
     info!(job = %job.id, file = %job.name, queue_job = id, "submitted to the queue");
     if let Err(e) = job::finish(&ctx.folders, job) {
         // Submitted under its key: moving it again after a restart submits nothing new.
         warn!(job = %job.id, file = %job.name, "submitted, but the original stays in work/: {e}");
+    }
+    true
+}
+
+/// Moves an input that cannot be submitted to `failed/` with the reason; `true`: it
+/// is out of the way of the others.
+fn fail_input(ctx: &Context, job: &Job, reason: String) -> bool {
+    match job::fail(&ctx.folders, job, &reason) {
+        Ok(to) => {
+            warn!(job = %job.id, file = %job.name, reason = %reason, "failed");
+            ctx.with_status(|s| s.fail(None, &job.name, &reason, &to));
+        }
+        Err(e) => error!(job = %job.id, file = %job.name, "cannot move to failed/: {e}"),
     }
     true
 }
@@ -239,20 +264,21 @@ async fn claim_loop(ctx: Arc<Context>, mut stop: watch::Receiver<bool>) {
     let workers = ctx.config.workers.max(1);
     let (ended_tx, mut ended) = mpsc::unbounded_channel::<()>();
     let mut tick = tokio::time::interval(CLAIM_EVERY);
+    let mut overview = tokio::time::interval(OVERVIEW_EVERY);
     let mut running = 0usize;
     let max = ctx.max_attempts();
     let lease = ctx.settings.lease();
     loop {
         tokio::select! {
-            _ = tick.tick() => refresh(&ctx).await,
+            _ = tick.tick() => refresh(&ctx, false).await,
+            _ = overview.tick() => {
+                if let Ok(n @ 1..) = ctx.link.call(|q| async move { q.expire(max).await }).await {
+                    warn!(jobs = n, "failed jobs whose every attempt stopped its worker");
+                }
+                refresh(&ctx, true).await;
+            }
             Some(()) = ended.recv() => running -= 1,
             _ = stop.changed() => return,
-        }
-        if let Ok(n @ 1..) = ctx.link.call(|q| async move { q.expire(max).await }).await {
-            warn!(
-                jobs = n,
-                "failed jobs whose every attempt stopped its worker"
-            );
         }
         while running < workers {
             let worker = &ctx.worker;
@@ -267,15 +293,22 @@ async fn claim_loop(ctx: Arc<Context>, mut stop: watch::Receiver<bool>) {
     }
 }
 
-/// Puts the queue's counts and leases, and whether the database answers, into the
-/// status.
-async fn refresh(ctx: &Context) {
-    let overview = ctx.link.call(|q| async move { q.overview().await }).await;
+/// Puts whether the database answers into the status, and with `read` the queue's
+/// counts and leases.
+async fn refresh(ctx: &Context, read: bool) {
+    let overview = if read {
+        ctx.link
+            .call(|q| async move { q.overview().await })
+            .await
+            .ok()
+    } else {
+        None
+    };
     let health = ctx.link.health();
     ctx.with_queue_status(|q| {
         q.connected = health.connected;
         q.reason = health.reason;
-        if let Ok(overview) = overview {
+        if let Some(overview) = overview {
             q.jobs = overview;
         }
     });
@@ -394,7 +427,13 @@ async fn end(ctx: &Context, job: &Claimed, key: &str, worked: Worked) {
                 ctx.with_status(|s| s.forget(key));
                 return;
             }
-            Err(_) => {}
+            Err(Failure::Refused(why)) => {
+                // Not a question of waiting: leave the job to its lease and the others.
+                error!(queue_job = job.id, file = %job.name, "the queue refused to record how the job ended: {why}");
+                ctx.with_status(|s| s.forget(key));
+                return;
+            }
+            Err(Failure::Unreachable(_)) => {}
         }
         tokio::select! {
             _ = tokio::time::sleep(RETRY_EVERY) => {}
