@@ -17,7 +17,7 @@ use tokio::sync::mpsc;
 pub(crate) struct CheckConfigArgs {
     /// The configuration file (e.g. config/cleave.toml).
     file: PathBuf,
-    /// Check the file alone, without asking the printers.
+    /// Check the file alone, without asking the printers or the queue's database.
     #[arg(long)]
     no_printers: bool,
 }
@@ -59,6 +59,9 @@ pub(crate) fn run(args: CheckConfigArgs) -> anyhow::Result<()> {
     } else {
         check_printers(&farm)
     };
+    if let Some(queue) = config.queue.as_ref().filter(|_| !args.no_printers) {
+        check_queue(queue)?;
+    }
     if failed > 0 {
         anyhow::bail!(
             "{failed} of {} printer{} failed the check",
@@ -67,6 +70,65 @@ pub(crate) fn run(args: CheckConfigArgs) -> anyhow::Result<()> {
         );
     }
     Ok(())
+}
+
+/// Asks the queue's database for its version and jobs, and checks that the outbox
+/// takes files; one line, or the error.
+fn check_queue(queue: &cleave::settings::QueueSettings) -> anyhow::Result<()> {
+    let url = queue
+        .connection_url()
+        .map_err(|e| anyhow::anyhow!("cannot read queue.url_file: {e}"))?;
+    let label = format!(
+        "queue {} (outbox {})",
+        without_password(&url),
+        queue.outbox.display()
+    );
+    let probe = queue
+        .outbox
+        .join(format!(".cleave-write-test-{}", std::process::id()));
+    let writable = std::fs::create_dir_all(&queue.outbox)
+        .and_then(|()| std::fs::write(&probe, b""))
+        .map(|()| {
+            let _ = std::fs::remove_file(&probe);
+        });
+    let asked = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()?
+        .block_on(async {
+            let q = cleave::queue::Queue::connect(&url).await?;
+            Ok::<_, cleave::queue::QueueError>((q.server_version().await?, q.overview().await?))
+        });
+    match (asked, writable) {
+        (Ok((version, o)), Ok(())) => {
+            println!(
+                "{label}: PostgreSQL {version}; {} queued, {} running, {} done, {} failed",
+                o.queued, o.running, o.done, o.failed
+            );
+            Ok(())
+        }
+        (Err(e), _) => {
+            println!("{label}: error: {e}");
+            anyhow::bail!("the queue's database failed the check")
+        }
+        (_, Err(e)) => {
+            println!("{label}: error: the outbox does not take files: {e}");
+            anyhow::bail!("the queue's outbox failed the check")
+        }
+    }
+}
+
+/// `url` with its password, if any, left out.
+fn without_password(url: &str) -> String {
+    let Some((scheme, rest)) = url.split_once("://") else {
+        return url.to_owned();
+    };
+    match rest.split_once('@') {
+        Some((user, host)) if user.contains(':') => {
+            let name = user.split(':').next().unwrap_or_default();
+            format!("{scheme}://{name}:***@{host}")
+        }
+        _ => url.to_owned(),
+    }
 }
 
 /// How long a serial printer has to name its firmware.
@@ -165,7 +227,7 @@ async fn check_printer(p: &PrinterSettings) -> Result<String, String> {
 
 #[cfg(test)]
 mod tests {
-    use super::firmware_summary;
+    use super::{firmware_summary, without_password};
 
     #[test]
     fn the_firmware_line_is_shortened_to_its_name_and_machine() {
@@ -181,5 +243,17 @@ mod tests {
             "RepRapFirmware"
         );
         assert_eq!(firmware_summary("Klipper"), "Klipper");
+    }
+
+    #[test]
+    fn a_password_is_not_shown() {
+        assert_eq!(
+            without_password("postgres://cleave:s3cret@db.local/cleave"),
+            "postgres://cleave:***@db.local/cleave"
+        );
+        assert_eq!(
+            without_password("postgres://cleave@db.local/cleave"),
+            "postgres://cleave@db.local/cleave"
+        );
     }
 }

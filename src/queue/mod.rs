@@ -400,6 +400,15 @@ impl Queue {
         Ok(overview)
     }
 
+    /// The server's version, as `SHOW server_version` gives it.
+    pub async fn server_version(&self) -> Result<String, QueueError> {
+        Ok(self
+            .client
+            .query_one("SHOW server_version", &[])
+            .await?
+            .get(0))
+    }
+
     /// How many inputs are stored (each content once).
     pub async fn stored_inputs(&self) -> Result<i64, QueueError> {
         Ok(self

@@ -411,3 +411,57 @@ fn a_file_the_database_refuses_fails_with_the_reason_and_the_next_goes_on() {
         "{note}"
     );
 }
+
+#[test]
+fn check_config_asks_the_queues_database_and_says_when_it_cannot() {
+    let Some(pg) = postgres() else { return };
+    let url = pg.database("queue_check");
+    let dir = tempfile::tempdir().unwrap();
+    let config = dir.path().join("cleave.toml");
+    let write = |url: &str| {
+        std::fs::write(
+            &config,
+            format!(
+                "root = {:?}\n{}",
+                dir.path().join("root"),
+                queue_section(url, &dir.path().join("shared"))
+            ),
+        )
+        .unwrap()
+    };
+    write(&url);
+    let out = assert_cmd::Command::cargo_bin("cleave")
+        .unwrap()
+        .arg("check-config")
+        .arg(&config)
+        .assert()
+        .success();
+    let text = String::from_utf8_lossy(&out.get_output().stdout).into_owned();
+    assert!(
+        text.contains(": PostgreSQL ") && text.contains("0 queued, 0 running, 0 done, 0 failed"),
+        "{text}"
+    );
+    // Nothing listens on this port: one error line and exit 1, unless the file alone
+    // is to be checked.
+    write(&format!(
+        "postgres://cleave@127.0.0.1:{}/none",
+        crate::hosts::free_port()
+    ));
+    let out = assert_cmd::Command::cargo_bin("cleave")
+        .unwrap()
+        .arg("check-config")
+        .arg(&config)
+        .assert()
+        .code(1);
+    let text = String::from_utf8_lossy(&out.get_output().stdout).into_owned();
+    assert!(
+        text.contains("error: the queue's database: error connecting to server"),
+        "{text}"
+    );
+    assert_cmd::Command::cargo_bin("cleave")
+        .unwrap()
+        .args(["check-config", "--no-printers"])
+        .arg(&config)
+        .assert()
+        .success();
+}
