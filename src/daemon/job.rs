@@ -145,29 +145,7 @@ pub fn run(
     }
     let name = job.result_name();
     let input = job.input();
-    let slicer = config
-        .slicer
-        .as_ref()
-        .map(|s| (s.slicer(config.search.build_volume_mm), s.options()));
-    let request = Request {
-        source: Source::File(&input),
-        out: &out,
-        name: &name,
-        configure: &|bytes| config.decompose_config(bytes),
-        slicing: slicer.as_ref().map(|(slicer, options)| SliceWith {
-            slicer,
-            options,
-            required: false,
-        }),
-        replace: true,
-        max_input_bytes: config.max_input_bytes(),
-        repair: config.repair_mode(),
-    };
-    let published = pipeline::run(&request, &mut |e| {
-        if let Event::Search(p) = e {
-            progress(p)
-        }
-    });
+    let published = build(config, Source::File(&input), &out, &name, progress);
     crash_point("computed");
     let published = match published {
         Ok(published) => published,
@@ -201,6 +179,41 @@ pub fn run(
         slicing: published.slicing,
         prints,
     }))
+}
+
+/// Runs the pipeline as the daemon does for every job: the config's search, limits
+/// and repair, sliced with its slicer if it has one (a failing slicer keeps the
+/// result), an earlier half-built result in `out` replaced; search progress reported.
+pub(super) fn build(
+    config: &Config,
+    source: Source<'_>,
+    out: &Path,
+    name: &str,
+    progress: &mut dyn FnMut(Progress),
+) -> Result<pipeline::Published, PipelineError> {
+    let slicer = config
+        .slicer
+        .as_ref()
+        .map(|s| (s.slicer(config.search.build_volume_mm), s.options()));
+    let request = Request {
+        source,
+        out,
+        name,
+        configure: &|bytes| config.decompose_config(bytes),
+        slicing: slicer.as_ref().map(|(slicer, options)| SliceWith {
+            slicer,
+            options,
+            required: false,
+        }),
+        replace: true,
+        max_input_bytes: config.max_input_bytes(),
+        repair: config.repair_mode(),
+    };
+    pipeline::run(&request, &mut |e| {
+        if let Event::Search(p) = e {
+            progress(p)
+        }
+    })
 }
 
 /// Writes each model of a 3MF that places several into the inbox as

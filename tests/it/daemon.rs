@@ -90,15 +90,7 @@ impl Daemon {
     }
 
     pub(crate) fn names(&self, sub: &str) -> Vec<String> {
-        let mut v: Vec<String> = std::fs::read_dir(self.dir(sub))
-            .map(|r| {
-                r.flatten()
-                    .map(|e| e.file_name().to_string_lossy().into_owned())
-                    .collect()
-            })
-            .unwrap_or_default();
-        v.sort();
-        v
+        crate::util::names(&self.dir(sub))
     }
 
     pub(crate) fn status(&self) -> Option<Value> {
@@ -245,6 +237,26 @@ pub(crate) fn cube_stl(size: f32) -> Vec<u8> {
     out
 }
 
+/// A 3MF that places two 10 mm cubes apart, objects `left` and `right`: two models.
+pub(crate) fn two_cubes_3mf() -> Vec<u8> {
+    let cube = |x: f64| {
+        let mut m = cleave::mesh::parse_stl(&cube_stl(10.0)).unwrap().mesh;
+        m.translate(glam::DVec3::new(x, 0.0, 0.0));
+        m
+    };
+    let (a, b) = (cube(0.0), cube(40.0));
+    let placed = |name, mesh| cleave::mesh::threemf::Placed {
+        name,
+        mesh,
+        rotation: glam::DMat3::IDENTITY,
+        translation: glam::DVec3::ZERO,
+    };
+    let mut bytes = std::io::Cursor::new(Vec::new());
+    cleave::mesh::threemf::write_3mf(&mut bytes, &[placed("left", &a), placed("right", &b)])
+        .unwrap();
+    bytes.into_inner()
+}
+
 /// Checks a result folder: its record, and every piece closed.
 pub(crate) fn assert_result(dir: &Path) {
     let record: Value =
@@ -332,23 +344,7 @@ fn obj_and_3mf_are_taken_and_a_3mf_of_separate_objects_is_split() {
     let inbox = d.dir("inbox");
     std::fs::write(inbox.join(".Bunny.OBJ.part"), obj).unwrap();
     std::fs::rename(inbox.join(".Bunny.OBJ.part"), inbox.join("Bunny.OBJ")).unwrap();
-    // Two cubes apart, as one 3MF: two models.
-    let cube = |x: f64| {
-        let mut m = cleave::mesh::parse_stl(&cube_stl(10.0)).unwrap().mesh;
-        m.translate(glam::DVec3::new(x, 0.0, 0.0));
-        m
-    };
-    let (a, b) = (cube(0.0), cube(40.0));
-    let placed = |name, mesh| cleave::mesh::threemf::Placed {
-        name,
-        mesh,
-        rotation: glam::DMat3::IDENTITY,
-        translation: glam::DVec3::ZERO,
-    };
-    let mut bytes = std::io::Cursor::new(Vec::new());
-    cleave::mesh::threemf::write_3mf(&mut bytes, &[placed("left", &a), placed("right", &b)])
-        .unwrap();
-    std::fs::write(inbox.join(".pair.3mf.part"), bytes.into_inner()).unwrap();
+    std::fs::write(inbox.join(".pair.3mf.part"), two_cubes_3mf()).unwrap();
     std::fs::rename(inbox.join(".pair.3mf.part"), inbox.join("pair.3mf")).unwrap();
     d.wait_for("the results", Duration::from_secs(120), |d| {
         d.status().is_some_and(|s| s["totals"]["done"] == 3)

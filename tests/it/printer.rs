@@ -398,15 +398,7 @@ impl Watch {
     }
 
     fn names(&self, sub: &str) -> Vec<String> {
-        let mut v: Vec<String> = std::fs::read_dir(self.path(sub))
-            .map(|r| {
-                r.flatten()
-                    .map(|e| e.file_name().to_string_lossy().into_owned())
-                    .collect()
-            })
-            .unwrap_or_default();
-        v.sort();
-        v
+        crate::util::names(&self.path(sub))
     }
 
     /// Polls until `done` holds; a generous limit, since only a hang should reach it.

@@ -15,6 +15,11 @@ fn runtime() -> tokio::runtime::Runtime {
         .unwrap()
 }
 
+/// Every job, or `None` while the database does not answer.
+pub(crate) fn jobs(url: &str) -> Option<Vec<cleave::queue::JobRow>> {
+    runtime().block_on(async { Queue::connect(url).await.ok()?.jobs(None).await.ok() })
+}
+
 #[test]
 fn daemons_starting_at_once_migrate_once_and_the_same_file_is_stored_once() {
     let Some(pg) = postgres() else { return };
@@ -193,17 +198,7 @@ fn cleave_submit_and_cleave_jobs_use_the_configured_queue() {
         .code(1);
     let stderr = String::from_utf8_lossy(&run.get_output().stderr).into_owned();
     assert!(stderr.contains("missing.stl"), "{stderr}");
-    let rt = runtime();
-    let count = rt.block_on(async {
-        Queue::connect(&url)
-            .await
-            .unwrap()
-            .jobs(None)
-            .await
-            .unwrap()
-            .len()
-    });
-    assert_eq!(count, 2);
+    assert_eq!(self::jobs(&url).unwrap().len(), 2);
 }
 
 /// `[queue]` for a daemon on `url`, publishing into `outbox`, as worker `prep-1`.
@@ -255,15 +250,7 @@ fn the_lease_shows_in_the_status_metrics_and_page_and_sigterm_hands_the_job_back
     assert!(page.contains("Shared queue"), "{page}");
     // Stopping hands the job back at once, without spending an attempt on it.
     d.signal("-TERM");
-    let rt = runtime();
-    let jobs = rt.block_on(async {
-        Queue::connect(&url)
-            .await
-            .unwrap()
-            .jobs(None)
-            .await
-            .unwrap()
-    });
+    let jobs = jobs(&url).unwrap();
     assert_eq!(jobs.len(), 1);
     assert_eq!(
         (jobs[0].state.as_str(), jobs[0].attempts),
@@ -285,31 +272,12 @@ fn a_3mf_of_two_models_becomes_two_jobs_and_a_broken_file_fails_with_its_reason(
         &root,
         &format!("{}{}", crate::daemon::QUICK, queue_section(&url, &shared)),
     );
-    // Two cubes apart, as one 3MF: two models.
-    let cube = |x: f64| {
-        let mut m = cleave::mesh::parse_stl(&crate::daemon::cube_stl(10.0))
-            .unwrap()
-            .mesh;
-        m.translate(glam::DVec3::new(x, 0.0, 0.0));
-        m
-    };
-    let (a, b) = (cube(0.0), cube(40.0));
-    let placed = |name, mesh| cleave::mesh::threemf::Placed {
-        name,
-        mesh,
-        rotation: glam::DMat3::IDENTITY,
-        translation: glam::DVec3::ZERO,
-    };
-    let mut bytes = std::io::Cursor::new(Vec::new());
-    cleave::mesh::threemf::write_3mf(&mut bytes, &[placed("left", &a), placed("right", &b)])
-        .unwrap();
     let pair = dir.path().join("pair.3mf");
-    std::fs::write(&pair, bytes.into_inner()).unwrap();
+    std::fs::write(&pair, crate::daemon::two_cubes_3mf()).unwrap();
     crate::daemon::drop_file(&d, &pair, "pair.3mf");
     let broken = dir.path().join("broken.stl");
     std::fs::write(&broken, b"solid x\nfacet nonsense\n").unwrap();
     crate::daemon::drop_file(&d, &broken, "broken.stl");
-    let rt = runtime();
     let ended = |jobs: &[cleave::queue::JobRow]| {
         jobs.len() == 4
             && jobs
@@ -318,14 +286,7 @@ fn a_3mf_of_two_models_becomes_two_jobs_and_a_broken_file_fails_with_its_reason(
     };
     let start = std::time::Instant::now();
     let jobs = loop {
-        let jobs = rt.block_on(async {
-            Queue::connect(&url)
-                .await
-                .unwrap()
-                .jobs(None)
-                .await
-                .unwrap()
-        });
+        let jobs = jobs(&url).unwrap();
         if ended(&jobs) {
             break jobs;
         }

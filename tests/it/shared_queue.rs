@@ -6,13 +6,12 @@
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
-use cleave::queue::{JobRow, Queue};
-
 use cleave::mesh::write_stl;
 
 use crate::daemon::{Daemon, assert_result, cube_stl};
 use crate::postgres::own_postgres;
-use crate::util::torus;
+use crate::queue::jobs;
+use crate::util::{names, torus};
 
 /// Models that finish, besides the poison.
 const MODELS: usize = 40;
@@ -56,14 +55,6 @@ impl Rng {
     }
 }
 
-/// Every job, or `None` while the database is away.
-fn jobs(rt: &tokio::runtime::Runtime, url: &str) -> Option<Vec<JobRow>> {
-    rt.block_on(async {
-        let q = Queue::connect(url).await.ok()?;
-        q.jobs(None).await.ok()
-    })
-}
-
 fn submit(config: &Path, files: &[PathBuf]) {
     let out = assert_cmd::Command::cargo_bin("cleave")
         .unwrap()
@@ -76,26 +67,10 @@ fn submit(config: &Path, files: &[PathBuf]) {
     assert!(out.status.success(), "{out:?}");
 }
 
-fn names(dir: &Path) -> Vec<String> {
-    let mut v: Vec<String> = std::fs::read_dir(dir)
-        .map(|r| {
-            r.flatten()
-                .map(|e| e.file_name().to_string_lossy().into_owned())
-                .collect()
-        })
-        .unwrap_or_default();
-    v.sort();
-    v
-}
-
 #[test]
 fn killed_workers_and_a_stopped_database_lose_nothing_and_repeat_nothing() {
     let Some(pg) = own_postgres() else { return };
     let url = pg.database("farm");
-    let rt = tokio::runtime::Builder::new_current_thread()
-        .enable_all()
-        .build()
-        .unwrap();
     let shared = tempfile::tempdir().unwrap();
     let outbox = shared.path().join("outbox");
     let models = shared.path().join("models");
@@ -139,7 +114,7 @@ fn killed_workers_and_a_stopped_database_lose_nothing_and_repeat_nothing() {
         assert!(
             t < deadline,
             "not finished in {deadline:?}: {:?}",
-            jobs(&rt, &url)
+            jobs(&url)
         );
         if dropped < by_inbox.len() && t >= Duration::from_millis(400 * dropped as u64) {
             let d = &daemons[dropped % 2];
@@ -192,7 +167,7 @@ fn killed_workers_and_a_stopped_database_lose_nothing_and_repeat_nothing() {
         if late_submitted
             && dropped == by_inbox.len()
             && t.as_millis() % 1000 < 100
-            && let Some(all) = jobs(&rt, &url)
+            && let Some(all) = jobs(&url)
             && all.len() == MODELS + 1
             && all.iter().all(|j| j.state == "done" || j.state == "failed")
         {

@@ -49,6 +49,19 @@ pub fn solid(rel: &str) -> Option<Mesh> {
     Some(into_solid(file.mesh).unwrap())
 }
 
+/// The names in `dir`, sorted (none when it is missing).
+pub fn names(dir: &std::path::Path) -> Vec<String> {
+    let mut v: Vec<String> = std::fs::read_dir(dir)
+        .map(|r| {
+            r.flatten()
+                .map(|e| e.file_name().to_string_lossy().into_owned())
+                .collect()
+        })
+        .unwrap_or_default();
+    v.sort();
+    v
+}
+
 /// The bundled sample model, present in every checkout.
 pub fn sample() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("samples/bunny_10pct.stl")

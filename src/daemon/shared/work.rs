@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use super::super::job::Done;
-use crate::pipeline::{self, Event, PipelineError, Progress, Request, Source};
+use crate::pipeline::{PipelineError, Progress, Source};
 use crate::queue::{Claimed, already_published};
 use crate::settings::Config;
 
@@ -62,35 +62,12 @@ pub fn run(
     if let Some(models) = split(&name, &job.bytes) {
         return Worked::Split(models);
     }
-    let out = scratch.join("out");
-    let slicer = config
-        .slicer
-        .as_ref()
-        .map(|s| (s.slicer(config.search.build_volume_mm), s.options()));
-    let request = Request {
-        source: Source::Bytes {
-            name: &name,
-            bytes: &job.bytes,
-        },
-        out: &out,
-        name: &result_name,
-        configure: &|bytes| config.decompose_config(bytes),
-        slicing: slicer
-            .as_ref()
-            .map(|(slicer, options)| pipeline::SliceWith {
-                slicer,
-                options,
-                required: false,
-            }),
-        replace: true,
-        max_input_bytes: config.max_input_bytes(),
-        repair: config.repair_mode(),
+    let source = Source::Bytes {
+        name: &name,
+        bytes: &job.bytes,
     };
-    let built = pipeline::run(&request, &mut |e| {
-        if let Event::Search(p) = e {
-            progress(p)
-        }
-    });
+    let built =
+        super::super::job::build(config, source, &scratch.join("out"), &result_name, progress);
     let built = match built {
         Ok(built) => built,
         Err(e) if e.is_out_of_space() => return Worked::Retry(e.to_string()),
