@@ -3,8 +3,8 @@
 //! submitted them, and publish their results into the shared outbox.
 //!
 //! Three kinds of task, talking only through the database and the status:
-//! - the submitter sends each claimed input to the database, then moves the original
-//!   to `done/`; while the database is away, inputs wait in `work/`;
+//! - the submitter (see [`submit`]) sends each claimed input to the database, then
+//!   moves the original to `done/`; while the database is away, inputs wait in `work/`;
 //! - the claimer takes jobs while a worker is free and the database answers, and
 //!   fails jobs whose last attempt's worker stopped renewing;
 //! - each claimed job runs on a blocking thread (see [`work`]) while a task renews
@@ -13,9 +13,9 @@
 //!   took the job) cannot end the job: the fence says so.
 
 mod link;
+mod submit;
 mod work;
 
-use std::collections::VecDeque;
 use std::path::PathBuf;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
@@ -26,7 +26,7 @@ use tracing::{error, info, warn};
 use self::link::{Failure, Link};
 use self::work::Worked;
 use super::folders::{Folders, at};
-use super::job::{self, Job};
+use super::job::Job;
 use super::metrics::Metrics;
 use super::status::{QueueStatus, Status};
 use crate::queue::Claimed;
@@ -38,9 +38,7 @@ const CLAIM_EVERY: Duration = Duration::from_secs(1);
 /// for the status (they count the whole table): not at every claim.
 const OVERVIEW_EVERY: Duration = Duration::from_secs(5);
 /// How long to wait before asking an absent database again.
-const RETRY_EVERY: Duration = Duration::from_secs(1);
-/// The largest input submitted: PostgreSQL holds at most 1 GB in one value.
-const MAX_STORED_BYTES: usize = 1000 << 20;
+pub(super) const RETRY_EVERY: Duration = Duration::from_secs(1);
 /// Longest wait at stop for the database to take back the jobs held.
 const GIVE_BACK_WITHIN: Duration = Duration::from_secs(3);
 
@@ -117,7 +115,11 @@ pub fn start(
             ..QueueStatus::default()
         });
     }
-    tokio::spawn(submit_loop(Arc::clone(&ctx), submitted, stopped.clone()));
+    tokio::spawn(submit::submit_loop(
+        Arc::clone(&ctx),
+        submitted,
+        stopped.clone(),
+    ));
     tokio::spawn(claim_loop(Arc::clone(&ctx), stopped));
     info!(worker = %ctx.worker, outbox = %ctx.settings.outbox.display(), "working for the shared queue");
     Ok(Shared { submit, stop, ctx })
@@ -173,89 +175,6 @@ impl Context {
             }
         });
     }
-}
-
-/// Sends each claimed input to the database, oldest first, and moves its original to
-/// `done/`; what the database cannot take yet waits in `work/` and is tried again.
-async fn submit_loop(
-    ctx: Arc<Context>,
-    mut incoming: mpsc::UnboundedReceiver<Job>,
-    mut stop: watch::Receiver<bool>,
-) {
-    let mut waiting: VecDeque<Job> = VecDeque::new();
-    let mut retry = tokio::time::interval(RETRY_EVERY);
-    loop {
-        tokio::select! {
-            Some(job) = incoming.recv() => waiting.push_back(job),
-            _ = retry.tick() => {}
-            _ = stop.changed() => return,
-        }
-        while let Some(job) = waiting.front().cloned() {
-            if !submit_one(&ctx, &job).await {
-                break;
-            }
-            waiting.pop_front();
-        }
-        ctx.with_queue_status(|q| {
-            q.submitting = waiting.iter().map(|j| j.name.clone()).collect();
-        });
-    }
-}
-
-/// Submits one claimed input; `false` when the database did not take it (it stays).
-async fn submit_one(ctx: &Context, job: &Job) -> bool {
-    let max = ctx.config.max_input_bytes();
-    let input = job.input();
-    let bytes =
-        match tokio::task::spawn_blocking(move || crate::input::read_bytes(&input, max)).await {
-            Ok(Ok(bytes)) => bytes,
-            // Too large or unreadable here: no worker could do better with it.
-            Ok(Err(e)) => return fail_input(ctx, job, e.to_string()),
-            Err(_) => return false,
-        };
-    if bytes.len() > MAX_STORED_BYTES {
-        return fail_input(
-            ctx,
-            job,
-            format!(
-                "the file is {} MB, more than the {} MB the queue's database stores in one value",
-                bytes.len() >> 20,
-                MAX_STORED_BYTES >> 20
-            ),
-        );
-    }
-    let key = format!("{}/{}", ctx.origin, job.id);
-    let submitted = ctx
-        .link
-        .call(|q| async move { q.submit_once(&job.name, &bytes, &key).await })
-        .await;
-    let id = match submitted {
-        Ok(id) => id,
-        // Asking again would be refused again, and hold up every file behind it.
-        Err(Failure::Refused(why)) => {
-            return fail_input(ctx, job, format!("the queue refused it: {why}"));
-        }
-        Err(Failure::Unreachable(_)) => return false,
-    };
-    info!(job = %job.id, file = %job.name, queue_job = id, "submitted to the queue");
-    if let Err(e) = job::finish(&ctx.folders, job) {
-        // Submitted under its key: moving it again after a restart submits nothing new.
-        warn!(job = %job.id, file = %job.name, "submitted, but the original stays in work/: {e}");
-    }
-    true
-}
-
-/// Moves an input that cannot be submitted to `failed/` with the reason; `true`: it
-/// is out of the way of the others.
-fn fail_input(ctx: &Context, job: &Job, reason: String) -> bool {
-    match job::fail(&ctx.folders, job, &reason) {
-        Ok(to) => {
-            warn!(job = %job.id, file = %job.name, reason = %reason, "failed");
-            ctx.with_status(|s| s.fail(None, &job.name, &reason, &to));
-        }
-        Err(e) => error!(job = %job.id, file = %job.name, "cannot move to failed/: {e}"),
-    }
-    true
 }
 
 /// Claims jobs while a worker is free and the database answers; sweeps jobs out of
