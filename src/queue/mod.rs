@@ -113,8 +113,8 @@ pub struct Claimed {
     pub id: i64,
     /// The file name it was submitted under.
     pub name: String,
-    /// The input file's bytes.
-    pub bytes: Vec<u8>,
+    /// The input file's bytes, shared: a claim is handed to several tasks.
+    pub bytes: std::sync::Arc<[u8]>,
     /// The fence of this claim: ending the job checks it.
     pub fence: i64,
     /// Which attempt this is (from 1).
@@ -224,7 +224,7 @@ impl Queue {
             name: r.get(1),
             fence: r.get(2),
             attempt: r.get(3),
-            bytes: r.get(4),
+            bytes: r.get::<_, Vec<u8>>(4).into(),
         }))
     }
 
