@@ -35,6 +35,13 @@ pub fn file_name_within(name: &str, max: usize) -> String {
     }
 }
 
+/// The file that model `object` of a 3MF placing several, `<stem>.3mf`, becomes a
+/// job as: `<stem>-<object>.3mf`, within a file name's 255 bytes (object names can be
+/// long). The daemon's inbox and the shared queue name them alike.
+pub fn split_model_file(stem: &str, object: &str) -> String {
+    file_name_within(&format!("{stem}-{object}.3mf"), 255)
+}
+
 fn shorten(stem: &str, ext: &str, max: usize) -> String {
     if stem.len() + ext.len() <= max {
         return format!("{stem}{ext}");

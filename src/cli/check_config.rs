@@ -83,14 +83,8 @@ fn check_queue(queue: &cleave::settings::QueueSettings) -> anyhow::Result<()> {
         without_password(&url),
         queue.outbox.display()
     );
-    let probe = queue
-        .outbox
-        .join(format!(".cleave-write-test-{}", std::process::id()));
     let writable = std::fs::create_dir_all(&queue.outbox)
-        .and_then(|()| std::fs::write(&probe, b""))
-        .map(|()| {
-            let _ = std::fs::remove_file(&probe);
-        });
+        .and_then(|()| cleave::daemon::folders::takes_files(&queue.outbox));
     let asked = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()?

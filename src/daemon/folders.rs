@@ -21,6 +21,15 @@ pub(crate) fn at(path: &Path) -> impl FnOnce(std::io::Error) -> FolderError + '_
     }
 }
 
+/// Whether a file can be written in `dir` (a short-lived hidden one is): a folder can
+/// exist and be listed yet refuse writes (read-only mounts, permissions).
+pub fn takes_files(dir: &Path) -> std::io::Result<()> {
+    let probe = dir.join(format!(".cleave-write-test-{}", std::process::id()));
+    std::fs::write(&probe, b"")?;
+    let _ = std::fs::remove_file(&probe);
+    Ok(())
+}
+
 /// The folders under a daemon root.
 #[derive(Clone, Debug)]
 pub struct Folders {
@@ -68,12 +77,7 @@ impl Folders {
         ] {
             std::fs::create_dir_all(dir).map_err(at(dir))?;
         }
-        let probe = self
-            .root
-            .join(format!(".cleave-write-test-{}", std::process::id()));
-        std::fs::write(&probe, b"").map_err(at(&self.root))?;
-        let _ = std::fs::remove_file(&probe);
-        Ok(())
+        takes_files(&self.root).map_err(at(&self.root))
     }
 
     /// The file an operator creates (or `cleave queue continue --printer NAME` or

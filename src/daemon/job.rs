@@ -216,6 +216,17 @@ pub(super) fn build(
     })
 }
 
+/// Why a job whose computation panicked failed: a bug in cleave, not the user's file,
+/// which another attempt would not change.
+pub(crate) fn internal_error(panic: Box<dyn std::any::Any + Send>) -> String {
+    let what = panic
+        .downcast_ref::<&str>()
+        .map(|s| s.to_string())
+        .or_else(|| panic.downcast_ref::<String>().cloned())
+        .unwrap_or_default();
+    format!("internal error in cleave ({what}); please report it with this file")
+}
+
 /// Writes each model of a 3MF that places several into the inbox as
 /// `<file>-<object>.3mf`, and returns their names; `None` for an input that holds one
 /// model, or that cannot be read or split (the pipeline then says why).
@@ -239,9 +250,7 @@ fn split_into_inbox(
     };
     let mut names = Vec::with_capacity(models.len());
     for model in models {
-        // Within a file name's 255 bytes, as long object names can make it.
-        let name =
-            crate::names::file_name_within(&format!("{}-{}.3mf", job.model(), model.name), 255);
+        let name = crate::names::split_model_file(&job.model(), &model.name);
         let path = folders.inbox.join(&name);
         if !path.exists() {
             crate::atomic::write_with(&path, |f| f.write_all(&model.bytes)).map_err(at(&path))?;

@@ -383,15 +383,9 @@ fn spawn_job(
         let result = match result {
             Ok(result) => result,
             Err(panic) => {
-                let what = panic
-                    .downcast_ref::<&str>()
-                    .map(|s| s.to_string())
-                    .or_else(|| panic.downcast_ref::<String>().cloned())
-                    .unwrap_or_default();
                 // A bug, not the user's file: still take the file out of the loop so it
                 // cannot crash every restart, and say so.
-                let reason =
-                    format!("internal error in cleave ({what}); please report it with this file");
+                let reason = job::internal_error(panic);
                 job::fail(&folders, &job, &reason)
                     .map(|moved_to| Outcome::Failed { reason, moved_to })
             }

@@ -273,17 +273,7 @@ fn work_blocking(ctx: &Context, job: &Claimed, key: &str) -> Worked {
         })
     }));
     let _ = std::fs::remove_dir_all(&scratch);
-    worked.unwrap_or_else(|panic| {
-        let what = panic
-            .downcast_ref::<&str>()
-            .map(|s| s.to_string())
-            .or_else(|| panic.downcast_ref::<String>().cloned())
-            .unwrap_or_default();
-        // A bug, not something another attempt would change.
-        Worked::Failed(format!(
-            "internal error in cleave ({what}); please report it with this file"
-        ))
-    })
+    worked.unwrap_or_else(|panic| Worked::Failed(super::job::internal_error(panic)))
 }
 
 /// Renews the lease at a third of its length until aborted or lost.

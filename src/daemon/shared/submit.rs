@@ -24,17 +24,24 @@ pub(super) async fn submit_loop(
 ) {
     let mut waiting: VecDeque<Job> = VecDeque::new();
     let mut retry = tokio::time::interval(RETRY_EVERY);
+    let mut held_up = false;
     loop {
         tokio::select! {
             Some(job) = incoming.recv() => waiting.push_back(job),
             _ = retry.tick() => {}
             _ = stop.changed() => return,
         }
-        while let Some(job) = waiting.front().cloned() {
-            if !submit_one(&ctx, &job).await {
-                break;
+        // Not the whole file read again each second of an outage: the claimer asks the
+        // database at least every few seconds and says when it answers again.
+        if !held_up || ctx.link.health().connected {
+            held_up = false;
+            while let Some(job) = waiting.front().cloned() {
+                if !submit_one(&ctx, &job).await {
+                    held_up = true;
+                    break;
+                }
+                waiting.pop_front();
             }
-            waiting.pop_front();
         }
         ctx.with_queue_status(|q| {
             q.submitting = waiting.iter().map(|j| j.name.clone()).collect();

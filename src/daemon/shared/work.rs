@@ -30,7 +30,7 @@ pub enum Worked {
 
 /// The file name a job's input is read as: its last path part, so that a name in the
 /// database can never point outside the folders it is used in.
-pub fn input_name(job: &Claimed) -> String {
+fn input_name(job: &Claimed) -> String {
     Path::new(&job.name)
         .file_name()
         .map(|n| n.to_string_lossy().into_owned())
@@ -39,7 +39,7 @@ pub fn input_name(job: &Claimed) -> String {
 }
 
 /// The name the job's result folder is published under (after its id).
-pub fn result_name(job: &Claimed) -> String {
+fn result_name(job: &Claimed) -> String {
     crate::names::result_name_of(Path::new(&input_name(job)))
 }
 
@@ -108,10 +108,7 @@ fn split(name: &str, bytes: &[u8]) -> Option<Vec<(String, Vec<u8>)>> {
     Some(
         models
             .into_iter()
-            .map(|m| {
-                let file = crate::names::file_name_within(&format!("{stem}-{}.3mf", m.name), 255);
-                (file, m.bytes)
-            })
+            .map(|m| (crate::names::split_model_file(&stem, &m.name), m.bytes))
             .collect(),
     )
 }
