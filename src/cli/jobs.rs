@@ -60,8 +60,21 @@ async fn connect(settings: &QueueSettings) -> anyhow::Result<Queue> {
     let url = settings
         .connection_url()
         .context("cannot read queue.url_file")?;
-    Ok(Queue::connect(&url).await?)
+    // A server that is starting (or restarting) asks to be asked again in a moment;
+    // a farm's scripts should not fail for a restart they happened to meet.
+    let patience = tokio::time::Instant::now() + STARTING_UP_PATIENCE;
+    loop {
+        match Queue::connect(&url).await {
+            Err(e) if e.is_starting_up() && tokio::time::Instant::now() < patience => {
+                tokio::time::sleep(std::time::Duration::from_millis(250)).await;
+            }
+            result => return Ok(result?),
+        }
+    }
 }
+
+/// How long `cleave submit` and `cleave jobs` wait for a server that is starting.
+const STARTING_UP_PATIENCE: std::time::Duration = std::time::Duration::from_secs(30);
 
 /// Runs `cleave submit`: every file's bytes into the queue, one job id each.
 pub(crate) fn run_submit(args: SubmitArgs) -> anyhow::Result<()> {

@@ -8,6 +8,7 @@ mod schema;
 
 use std::time::Duration;
 
+use tokio_postgres::error::SqlState;
 use tokio_postgres::{Client, NoTls};
 
 pub use publish::{already_published, publish, published_dir};
@@ -26,9 +27,26 @@ impl QueueError {
     /// answering): asking again would be refused again.
     pub fn is_refused(&self) -> bool {
         match self {
-            QueueError::Database(e) => e.as_db_error().is_some(),
+            QueueError::Database(e) => e.as_db_error().is_some_and(|db| !passes(db.code().code())),
         }
     }
+
+    /// Whether the server said it cannot take connections yet (it is starting,
+    /// recovering or stopping): it asks to be asked again in a moment.
+    pub fn is_starting_up(&self) -> bool {
+        match self {
+            QueueError::Database(e) => e.code() == Some(&SqlState::CANNOT_CONNECT_NOW),
+        }
+    }
+}
+
+/// Whether an error the server sent with SQLSTATE `code` goes away by itself: a
+/// connection cut or not yet taken (08), a conflict with another transaction (40), a
+/// server short of resources (53), an operator stopping or starting it (57) or a
+/// failing system (58). Everything else is the statement's own fault and would be
+/// refused again: a server stopped mid-submit must not fail the input.
+fn passes(code: &str) -> bool {
+    matches!(code.get(..2), Some("08" | "40" | "53" | "57" | "58"))
 }
 
 /// The error and what caused it, in one line: tokio-postgres keeps the cause (a
@@ -446,4 +464,21 @@ async fn submit(
         )
         .await?;
     Ok(row.get(0))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::passes;
+
+    #[test]
+    fn a_server_stopping_or_starting_passes_and_a_bad_statement_does_not() {
+        for code in [
+            "57P01", "57P03", "08006", "40001", "40P01", "53300", "58030",
+        ] {
+            assert!(passes(code), "{code}");
+        }
+        for code in ["P0001", "23505", "42P01", "22001", "54000", ""] {
+            assert!(!passes(code), "{code}");
+        }
+    }
 }

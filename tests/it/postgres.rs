@@ -63,8 +63,9 @@ impl Postgres {
         }
     }
 
-    /// Starts the server again on its port, with its data, after [`Postgres::stop`].
-    pub(crate) fn start(&self) {
+    /// Starts the server and returns once it listens, which may be before it takes
+    /// connections, as clients meet a server that has just been restarted.
+    pub(crate) fn start_listening(&self) {
         let mut server = Command::new(self.bin.join("postgres"));
         server
             .arg("-D")
@@ -100,6 +101,28 @@ impl Postgres {
             );
             std::thread::sleep(Duration::from_millis(50));
         }
+    }
+
+    /// Starts the server again on its port, with its data, after [`Postgres::stop`],
+    /// and waits until it takes connections: listening is not yet taking them, until
+    /// recovery ends it answers "the database system is starting up".
+    pub(crate) fn start(&self) {
+        self.start_listening();
+        let start = Instant::now();
+        while !self.takes_connections() {
+            assert!(
+                start.elapsed() < Duration::from_secs(30),
+                "PostgreSQL did not take connections in 30 s"
+            );
+            std::thread::sleep(Duration::from_millis(50));
+        }
+    }
+
+    fn takes_connections(&self) -> bool {
+        Command::new(self.bin.join("pg_isready"))
+            .args(["-q", "-h", "127.0.0.1", "-p", &self.port.to_string()])
+            .status()
+            .is_ok_and(|s| s.success())
     }
 }
 
@@ -183,4 +206,52 @@ fn spawn_for_the_binary(mut command: Command) -> i32 {
         }
     });
     rx.recv().unwrap().expect("cannot start PostgreSQL")
+}
+
+/// A port in front of the server on `port` that, for `starting` from now, answers every
+/// connection as a server that is still recovering would (FATAL 57P03), and then
+/// passes connections through: a restart's window, made as long as a test needs.
+pub(crate) fn starting_up_in_front(port: u16, starting: Duration) -> u16 {
+    use std::io::{Read, Write};
+    let listener = std::net::TcpListener::bind(("127.0.0.1", 0)).unwrap();
+    let front = listener.local_addr().unwrap().port();
+    let ready_at = Instant::now() + starting;
+    std::thread::spawn(move || {
+        for mut client in listener.incoming().flatten() {
+            if Instant::now() < ready_at {
+                // The startup message, then the server's refusal of it.
+                let _ = client.read(&mut [0; 1024]);
+                let mut fields = Vec::new();
+                for (kind, text) in [
+                    (b'S', "FATAL"),
+                    (b'V', "FATAL"),
+                    (b'C', "57P03"),
+                    (b'M', "the database system is starting up"),
+                ] {
+                    fields.push(kind);
+                    fields.extend_from_slice(text.as_bytes());
+                    fields.push(0);
+                }
+                fields.push(0);
+                let mut message = vec![b'E'];
+                message.extend_from_slice(&(fields.len() as u32 + 4).to_be_bytes());
+                message.extend_from_slice(&fields);
+                let _ = client.write_all(&message);
+                continue;
+            }
+            let Ok(server) = std::net::TcpStream::connect(("127.0.0.1", port)) else {
+                continue;
+            };
+            for (mut from, mut to) in [
+                (client.try_clone().unwrap(), server.try_clone().unwrap()),
+                (server, client),
+            ] {
+                std::thread::spawn(move || {
+                    let _ = std::io::copy(&mut from, &mut to);
+                    let _ = to.shutdown(std::net::Shutdown::Both);
+                });
+            }
+        }
+    });
+    front
 }

@@ -6,7 +6,7 @@ use std::time::Duration;
 use cleave::queue::Queue;
 
 use crate::daemon::Daemon;
-use crate::postgres::postgres;
+use crate::postgres::{postgres, starting_up_in_front};
 
 fn runtime() -> tokio::runtime::Runtime {
     tokio::runtime::Builder::new_current_thread()
@@ -199,6 +199,27 @@ fn cleave_submit_and_cleave_jobs_use_the_configured_queue() {
     let stderr = String::from_utf8_lossy(&run.get_output().stderr).into_owned();
     assert!(stderr.contains("missing.stl"), "{stderr}");
     assert_eq!(self::jobs(&url).unwrap().len(), 2);
+
+    // A server just restarted refuses connections until it has recovered: the
+    // submission waits for it instead of failing a farm's script.
+    let front = starting_up_in_front(pg.port, Duration::from_secs(2));
+    std::fs::write(
+        &url_file,
+        url.replace(&format!(":{}/", pg.port), &format!(":{front}/")),
+    )
+    .unwrap();
+    let started = std::time::Instant::now();
+    let run = assert_cmd::Command::cargo_bin("cleave")
+        .unwrap()
+        .arg("submit")
+        .arg(&sample)
+        .arg("--config")
+        .arg(&config)
+        .output()
+        .unwrap();
+    assert!(run.status.success(), "{run:?}");
+    assert!(started.elapsed() >= Duration::from_secs(2));
+    assert_eq!(self::jobs(&url).unwrap().len(), 3);
 }
 
 /// `[queue]` for a daemon on `url`, publishing into `outbox`, as worker `prep-1`.

@@ -128,9 +128,10 @@ fn killed_workers_and_a_stopped_database_lose_nothing_and_repeat_nothing() {
             pg.stop();
             db_down_at = Some(Instant::now());
         }
-        if let Some(at) = db_down_at.filter(|at| at.elapsed() >= Duration::from_secs(10)) {
-            let _ = at;
-            pg.start();
+        if db_down_at.is_some_and(|at| at.elapsed() >= Duration::from_secs(10)) {
+            // Not waiting for recovery: `cleave submit` below and the daemons may meet
+            // "the database system is starting up", and must wait it out.
+            pg.start_listening();
             db_down_at = None;
             outage_done = true;
         }
