@@ -138,8 +138,11 @@ pub(crate) fn cmaes(
             }
             planned.extend(seeds.iter().filter(|g| g.len() == k).cloned());
             scouts.splice(0..0, planned);
-            if adaptive && k == 1 {
-                scouts.extend(grid_cuts().into_iter().map(|c| vec![c]));
+            if adaptive {
+                // Further cuts: the grid's cuts, each added to the best so far. A few
+                // random additions rarely land in the narrow basin of a second cut
+                // that must meet one feature (fertility's arms).
+                scouts.extend(grid_cuts().into_iter().map(with_previous));
             }
             let counted = state.evaluate_counted(&scouts);
             // Hybrid: start from the best scout whose every cut splits material. One
@@ -172,6 +175,7 @@ pub(crate) fn cmaes(
                 sigma = SIGMA_SEEDED;
             }
         }
+        let budget = if k == 1 { BUDGET_ONE_CUT } else { BUDGET_PER_K };
         let mut lambda = None;
         let mut before_restart = best.as_ref().map_or(f64::INFINITY, |b| b.1);
         let mut misses = 0;
@@ -199,6 +203,12 @@ pub(crate) fn cmaes(
                 if es.tell(&candidates, &values).is_some() {
                     break;
                 }
+                // The budget of a k is a cap, not a hope: an IPOP restart's doubled
+                // population may take 150 generations, and once ran the full
+                // bunny's five cuts 3.4 times over their budget for nothing.
+                if improved && state.evaluations - spent_before + es.lambda() as u64 > budget {
+                    break;
+                }
             }
             let spent = state.evaluations - spent_before;
             tracing::debug!(
@@ -210,7 +220,6 @@ pub(crate) fn cmaes(
                 "cma-es restart ended"
             );
 
-            let budget = if k == 1 { BUDGET_ONE_CUT } else { BUDGET_PER_K };
             if !improved || spent + 2 * es.lambda() as u64 * 10 > budget {
                 break;
             }
@@ -467,6 +476,21 @@ mod tests {
         assert!(one.evaluations > 100, "{}", one.evaluations);
         assert_eq!(one.front, two.front);
         assert_eq!(one.evaluations, two.evaluations);
+    }
+
+    #[test]
+    fn a_cut_count_spends_no_more_than_its_budget() {
+        // The mushroom is clean with one cut, so the fixed schedule stops after k = 1,
+        // having restarted with doubled populations until the budget ran out.
+        let Some(obj) = objective("mushroom") else {
+            return;
+        };
+        let fixed = run(&obj, Method::Cmaes, 6, 2);
+        assert!(
+            fixed.evaluations > BUDGET_ONE_CUT / 2 && fixed.evaluations <= 1 + BUDGET_ONE_CUT,
+            "{}",
+            fixed.evaluations
+        );
     }
 
     #[test]
