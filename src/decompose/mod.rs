@@ -230,10 +230,15 @@ pub fn decompose(
 ) -> Result<Decomposition, DecomposeError> {
     let start = Instant::now();
     let prepared = prepare(model, config)?;
+    let tolerance = config.overhang_tolerance * prepared.source.overhang_best_pose_mm2;
+    let search_config = SearchConfig {
+        settled_mm2: tolerance,
+        ..config.search
+    };
     let Outcome {
         front,
         mut evaluations,
-    } = search(&prepared.search, &config.search, progress);
+    } = search(&prepared.search, &search_config, progress);
     // A model searched as given needs no second opinion.
     let as_given = prepared.search_is_full();
     let mut points: Vec<FrontPoint> = front
@@ -255,7 +260,6 @@ pub fn decompose(
     if !as_given {
         evaluations += points.len() as u64;
     }
-    let tolerance = config.overhang_tolerance * prepared.source.overhang_best_pose_mm2;
     let (mut front, mut chosen_index) = choose_on_full(points, tolerance);
     let (polished, spent) = prepared.polish(&front[chosen_index], config.search.seed);
     evaluations += spent;

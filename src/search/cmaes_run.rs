@@ -71,6 +71,14 @@ fn gains(before: f64, after: f64) -> bool {
     before - after >= (GAIN_SHARE * before.abs()).max(GAIN_MM2)
 }
 
+/// Hybrid: whether the search ends after `k` cuts, given whether they `gained` and the
+/// `best` value so far. Past the minimum cut counts it ends once a cut count gains
+/// nothing, or once the best is within `settled_mm2` of a clean print: the chosen
+/// solution then has at most the cuts of one already found, whatever more cuts find.
+fn is_last_cut_count(k: usize, gained: bool, best: f64, settled_mm2: f64) -> bool {
+    k >= MIN_CUT_COUNTS && (!gained || best <= settled_mm2)
+}
+
 /// Runs CMA-ES for k = 1, 2, … cuts up to `max_cuts`.
 ///
 /// The paper (`cmaes_seeded = false`) starts each k once, at a random point, and stops
@@ -142,7 +150,7 @@ pub(crate) fn cmaes(
                 // Further cuts: the grid's cuts, each added to the best so far. A few
                 // random additions rarely land in the narrow basin of a second cut
                 // that must meet one feature (fertility's arms).
-                scouts.extend(grid_cuts().into_iter().map(with_previous));
+                scouts.extend(grid_cuts(k == 1).into_iter().map(with_previous));
             }
             let counted = state.evaluate_counted(&scouts);
             // Hybrid: start from the best scout whose every cut splits material. One
@@ -271,14 +279,15 @@ pub(crate) fn cmaes(
         // The paper's rule: stop once k cuts are no better than k − 1. Seeded runs go
         // on: one k that found nothing better does not mean k + 1 will not, and the
         // next start still holds the best cuts found so far; the adaptive schedule
-        // stops at the first k past the third that gains nothing.
+        // stops at the first k past the third that gains nothing, or that ends with
+        // the choice settled.
         let gained = gains(previous.1, best.1);
         if best.1 < previous.1 {
             previous = best;
         } else if !improved {
             break;
         }
-        if adaptive && k >= MIN_CUT_COUNTS && !gained {
+        if adaptive && is_last_cut_count(k, gained, previous.1, config.settled_mm2) {
             break;
         }
         // Nothing is left to remove: more cuts cannot do better.
@@ -297,26 +306,28 @@ const ONE_CUT_BASINS: usize = 3;
 /// Genes farther apart than this (largest difference) are in different basins.
 const BASIN_SEPARATION: f64 = 0.2;
 
-/// Single cuts on a grid: 48 directions spread over the half sphere, each at 7 offsets
+/// Single cuts on a grid: directions spread over the half sphere, each at offsets
 /// through the box. Random scouts cluster and leave holes; a narrow basin (a cut that
-/// must be level with one feature) is found more often by a grid.
-fn grid_cuts() -> Vec<Cut> {
-    const DIRECTIONS: usize = 48;
-    const OFFSETS: usize = 7;
+/// must be level with one feature) is found more often by a grid. The `fine` grid
+/// (96 × 9, for the first cut, whose evaluations are the cheapest) found the horse's
+/// 24 mm² cut on every seed where 48 × 7 missed it on one in three; later cuts add
+/// 48 × 7 to the best so far.
+fn grid_cuts(fine: bool) -> Vec<Cut> {
+    let (directions, offsets) = if fine { (96, 9) } else { (48, 7) };
     let unit = crate::mesh::Aabb {
         min: glam::DVec3::ZERO,
         max: glam::DVec3::ONE,
     };
     let golden = std::f64::consts::PI * (3.0 - 5f64.sqrt());
-    let mut cuts = Vec::with_capacity(DIRECTIONS * OFFSETS);
-    for i in 0..DIRECTIONS {
-        let z = 1.0 - (i as f64 + 0.5) / DIRECTIONS as f64;
+    let mut cuts = Vec::with_capacity(directions * offsets);
+    for i in 0..directions {
+        let z = 1.0 - (i as f64 + 0.5) / directions as f64;
         let r = (1.0 - z * z).sqrt();
         let t = golden * i as f64;
         let n = glam::DVec3::new(r * t.cos(), r * t.sin(), z);
-        for j in 1..=OFFSETS {
+        for j in 1..=offsets {
             // Along the direction through the box's centre, in box fractions.
-            let along = j as f64 / (OFFSETS + 1) as f64 - 0.5;
+            let along = j as f64 / (offsets + 1) as f64 - 0.5;
             let point = glam::DVec3::splat(0.5) + n * along;
             cuts.push(super::genome::cut_genes(point, n, &unit));
         }
@@ -453,6 +464,21 @@ mod tests {
             gains(f64::INFINITY, 3.0),
             "a first feasible value is a gain"
         );
+    }
+
+    #[test]
+    fn more_cuts_are_tried_until_they_gain_nothing_or_the_choice_is_settled() {
+        // Below the minimum cut counts, always on.
+        assert!(!is_last_cut_count(2, false, 50.0, 100.0));
+        // Gaining and not yet within the tolerance of a clean print: on.
+        assert!(!is_last_cut_count(3, true, 150.0, 100.0));
+        // Within it (the bunny: 1 cut, 82 mm², tolerance 139 mm²): done.
+        assert!(is_last_cut_count(3, true, 50.0, 100.0));
+        // Gaining nothing: done.
+        assert!(is_last_cut_count(4, false, 150.0, 100.0));
+        // No tolerance (a library caller's default): only a clean print settles it.
+        assert!(!is_last_cut_count(3, true, 1e-6, 0.0));
+        assert!(is_last_cut_count(3, true, 0.0, 0.0));
     }
 
     #[test]

@@ -33,6 +33,10 @@ pub struct SearchConfig {
     /// CMA-ES: start run k from the best of k − 1 cuts plus a random one (default)
     /// rather than from a random point (the paper).
     pub cmaes_seeded: bool,
+    /// Overhang (mm²) within which of a clean print the chosen solution is settled (the
+    /// decomposition's tolerance): once the best found is this low, more cuts cannot
+    /// make the choice need fewer, and the hybrid stops after its minimum cut counts.
+    pub settled_mm2: f64,
 }
 
 impl Default for SearchConfig {
@@ -44,6 +48,7 @@ impl Default for SearchConfig {
             population: 50,
             generations: 50,
             cmaes_seeded: true,
+            settled_mm2: 0.0,
         }
     }
 }

@@ -233,6 +233,8 @@ impl SearchSettings {
                 population: s.population,
                 generations: s.generations,
                 cmaes_seeded: !s.cmaes_paper,
+                // `decompose` sets it from the overhang tolerance.
+                settled_mm2: 0.0,
             },
             objective: ObjectiveConfig {
                 pose: PoseOptions {

@@ -755,6 +755,7 @@ fn decompose_config_maps_every_key() {
             population: 12,
             generations: 7,
             cmaes_seeded: false,
+            settled_mm2: 0.0,
         },
         objective: ObjectiveConfig {
             pose: PoseOptions {
