@@ -147,9 +147,9 @@ pub(crate) fn cmaes(
             planned.extend(seeds.iter().filter(|g| g.len() == k).cloned());
             scouts.splice(0..0, planned);
             if adaptive {
-                // Further cuts: the grid's cuts, each added to the best so far. A few
-                // random additions rarely land in the narrow basin of a second cut
-                // that must meet one feature (fertility's arms).
+                // The grid's cuts: alone for the first cut, added to the best so far
+                // after it. A few random additions rarely land in the narrow basin of
+                // a second cut that must meet one feature (fertility's arms).
                 scouts.extend(grid_cuts(k == 1).into_iter().map(with_previous));
             }
             let counted = state.evaluate_counted(&scouts);
