@@ -93,14 +93,9 @@ impl Postgres {
             });
         }
         *self.pid.lock().unwrap() = Some(spawn_for_the_binary(server));
-        let start = Instant::now();
-        while std::net::TcpStream::connect(("127.0.0.1", self.port)).is_err() {
-            assert!(
-                start.elapsed() < Duration::from_secs(30),
-                "PostgreSQL did not listen in 30 s"
-            );
-            std::thread::sleep(Duration::from_millis(50));
-        }
+        wait_until("listen", || {
+            std::net::TcpStream::connect(("127.0.0.1", self.port)).is_ok()
+        });
     }
 
     /// Starts the server again on its port, with its data, after [`Postgres::stop`],
@@ -108,21 +103,24 @@ impl Postgres {
     /// recovery ends it answers "the database system is starting up".
     pub(crate) fn start(&self) {
         self.start_listening();
-        let start = Instant::now();
-        while !self.takes_connections() {
-            assert!(
-                start.elapsed() < Duration::from_secs(30),
-                "PostgreSQL did not take connections in 30 s"
-            );
-            std::thread::sleep(Duration::from_millis(50));
-        }
+        wait_until("take connections", || {
+            Command::new(self.bin.join("pg_isready"))
+                .args(["-q", "-h", "127.0.0.1", "-p", &self.port.to_string()])
+                .status()
+                .is_ok_and(|s| s.success())
+        });
     }
+}
 
-    fn takes_connections(&self) -> bool {
-        Command::new(self.bin.join("pg_isready"))
-            .args(["-q", "-h", "127.0.0.1", "-p", &self.port.to_string()])
-            .status()
-            .is_ok_and(|s| s.success())
+/// Polls `done` every 50 ms; fails the test when PostgreSQL did not `what` in 30 s.
+fn wait_until(what: &str, mut done: impl FnMut() -> bool) {
+    let start = Instant::now();
+    while !done() {
+        assert!(
+            start.elapsed() < Duration::from_secs(30),
+            "PostgreSQL did not {what} in 30 s"
+        );
+        std::thread::sleep(Duration::from_millis(50));
     }
 }
 
