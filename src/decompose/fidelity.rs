@@ -6,10 +6,23 @@ use crate::mesh::{Mesh, simplify};
 /// Default size of the search mesh (triangles): see [`Fidelity::Triangles`].
 pub const DEFAULT_SEARCH_TRIANGLES: usize = 8_000;
 
-/// The polish mesh is at most this many times the search mesh: the full mesh when it
-/// is no larger, a mid-resolution copy otherwise (a 100 k-triangle scan polished at
-/// full resolution would cost more than the search).
-const POLISH_SCALE: usize = 4;
+/// The polish mesh is at most this many times the search mesh (80 k triangles by
+/// default): the full mesh when it is no larger, a copy of that size otherwise, whose
+/// polish would otherwise cost more than the search. The last mm² are in the full
+/// mesh's own facets, which no copy has: on the full bunny (70 k) the polish reached
+/// 102.7–103.9 mm² on the full mesh, 103.7–105.0 on a 64 k copy, 105–106 on 32 k.
+const POLISH_SCALE: usize = 10;
+
+/// The search scouts on a copy of about this many triangles when the search mesh has
+/// at least [`SCOUT_SCALE`] times as many, and refines what it found on the search
+/// mesh (`search::refine`). Measured over three seeds: the six full models took
+/// 1.7–7.4 s where the search at 8,000 triangles alone took 6.7–10.5 s, with results
+/// as good; at 2,000 horse_10pct's second and third cuts were lost (its best with
+/// ≤ 3 cuts 24.2 mm² instead of 13.4): a coarser copy smooths their features away.
+const SCOUT_TRIANGLES: usize = 3_000;
+/// See [`SCOUT_TRIANGLES`]: a smaller search mesh is searched as it is, since a copy
+/// less than half its size would save little.
+const SCOUT_SCALE: usize = 2;
 
 /// How finely the search sees the model.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
@@ -65,6 +78,13 @@ pub(super) fn resample(model: &Mesh, vertex_fraction: f64) -> Resampled {
     }
 }
 
+/// The vertex fraction of the mesh the search scouts on, when it scouts on a coarser
+/// copy of the search mesh (`search_triangles` triangles) at all.
+pub(super) fn scout_fraction(model: &Mesh, search_triangles: usize) -> Option<f64> {
+    (search_triangles >= SCOUT_SCALE * SCOUT_TRIANGLES)
+        .then(|| fraction_for(model, SCOUT_TRIANGLES))
+}
+
 /// The vertex fraction of the mesh the chosen solution is polished on: the full model
 /// unless it is more than [`POLISH_SCALE`] times the search mesh.
 pub(super) fn polish_fraction(model: &Mesh, search_triangles: usize) -> f64 {
@@ -80,5 +100,36 @@ fn fraction_for(model: &Mesh, triangles: usize) -> f64 {
         1.0
     } else {
         triangles as f64 / faces as f64
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::test_meshes::synthetic_solid;
+
+    #[test]
+    fn only_a_search_mesh_twice_the_scout_size_is_scouted_on_a_copy() {
+        let Some(torus) = synthetic_solid("torus") else {
+            return;
+        };
+        let faces = torus.face_count() as f64;
+        let f = scout_fraction(&torus, 8000).expect("an 8,000-triangle search scouts");
+        assert!((f * faces - SCOUT_TRIANGLES as f64).abs() < 1.0, "{f}");
+        assert_eq!(scout_fraction(&torus, 2 * SCOUT_TRIANGLES - 1), None);
+        let scouted = resample(&torus, f);
+        assert!(scouted.simplified && scouted.closed);
+        let n = scouted.mesh.face_count() as f64;
+        assert!((0.8..=1.2).contains(&(n / SCOUT_TRIANGLES as f64)), "{n}");
+    }
+
+    #[test]
+    fn the_polish_runs_on_the_full_mesh_up_to_its_scale() {
+        let Some(torus) = synthetic_solid("torus") else {
+            return;
+        };
+        let faces = torus.face_count();
+        assert_eq!(polish_fraction(&torus, faces.div_ceil(POLISH_SCALE)), 1.0);
+        assert!(polish_fraction(&torus, faces / POLISH_SCALE - 1) < 1.0);
     }
 }

@@ -13,8 +13,8 @@ use crate::mesh::{Mesh, Plane};
 use crate::printability::best_pose;
 use crate::search::rng::{self, tag};
 use crate::search::{
-    Archive, CutGenome, Fitness, Objective, ObjectiveConfig, Outcome, PolishConfig, Progress,
-    SearchConfig, choose, polish, search,
+    Archive, CutGenome, Fitness, Method, Objective, ObjectiveConfig, Outcome, PolishConfig,
+    Progress, SearchConfig, choose, polish, refine, search,
 };
 
 mod fidelity;
@@ -26,10 +26,11 @@ use realise::{number_pieces, realise};
 /// Share of the build volume the search on a simplified mesh keeps in reserve.
 const SIMPLIFIED_FIT_MARGIN: f64 = 0.02;
 
-/// The polish of the chosen solution: a little longer than MOGA's polish of every
-/// front point (it runs once), still local.
+/// The polish of the chosen solution: twice as long as MOGA's polish of every front
+/// point (it runs once), still local. On the full bunny 20 generations left one cut at
+/// 103.3–105.4 mm² over three seeds, 30–40 at 102.7–104.4.
 const CHOSEN_POLISH: PolishConfig = PolishConfig {
-    iterations: 20,
+    iterations: 30,
     sigma: 0.02,
     tol_fun_mm2: 1e-2,
 };
@@ -110,6 +111,9 @@ pub struct SourceFacts {
     pub triangles: usize,
     /// Triangles of the mesh the search evaluated.
     pub search_triangles: usize,
+    /// Triangles of the coarser copy the search scouted on before refining its
+    /// finds on the search mesh, when it did.
+    pub scout_triangles: Option<usize>,
     /// Vertex fraction asked of the simplification (1 when the model was searched as
     /// given).
     pub search_fraction: f64,
@@ -230,6 +234,7 @@ pub fn decompose(
 ) -> Result<Decomposition, DecomposeError> {
     let start = Instant::now();
     let prepared = prepare(model, config)?;
+    tracing::debug!(s = start.elapsed().as_secs_f64(), "prepared");
     let tolerance = config.overhang_tolerance * prepared.source.overhang_best_pose_mm2;
     let search_config = SearchConfig {
         settled_mm2: tolerance,
@@ -238,7 +243,8 @@ pub fn decompose(
     let Outcome {
         front,
         mut evaluations,
-    } = search(&prepared.search, &search_config, progress);
+        ..
+    } = prepared.search(&search_config, progress);
     // A model searched as given needs no second opinion.
     let as_given = prepared.search_is_full();
     let mut points: Vec<FrontPoint> = front
@@ -260,6 +266,10 @@ pub fn decompose(
     if !as_given {
         evaluations += points.len() as u64;
     }
+    tracing::debug!(
+        s = start.elapsed().as_secs_f64(),
+        "front scored on the full mesh"
+    );
     let (mut front, mut chosen_index) = choose_on_full(points, tolerance);
     let (polished, spent) = prepared.polish(&front[chosen_index], config.search.seed);
     evaluations += spent;
@@ -267,8 +277,10 @@ pub fn decompose(
         front.push(better);
         (front, chosen_index) = choose_on_full(front, tolerance);
     }
+    tracing::debug!(s = start.elapsed().as_secs_f64(), spent, "polished");
     let chosen = front[chosen_index].clone();
     let mut cut = realise(model, &chosen.genome, config, prepared.source)?;
+    tracing::debug!(s = start.elapsed().as_secs_f64(), "realised");
     if config.label_pieces {
         number_pieces(&mut cut.pieces, config);
     }
@@ -406,6 +418,8 @@ impl Decomposition {
 /// meshes, and the facts about the model.
 struct Prepared {
     search: Objective,
+    /// On the coarse mesh the search scouts on, when it does.
+    scout: Option<Objective>,
     /// On the polish mesh, when it is not the full mesh.
     polish: Option<Objective>,
     full: Objective,
@@ -413,6 +427,26 @@ struct Prepared {
 }
 
 impl Prepared {
+    /// The search's front on the search mesh: found there, or scouted on the coarse
+    /// mesh and refined there.
+    fn search(&self, config: &SearchConfig, progress: &mut dyn FnMut(Progress)) -> Outcome {
+        let Some(scout) = &self.scout else {
+            return search(&self.search, config, progress);
+        };
+        let scouted = search(scout, config, progress);
+        let refined = refine(&self.search, &scouted, config.seed);
+        tracing::debug!(
+            scouted = scouted.evaluations,
+            refined = refined.evaluations,
+            "search refined"
+        );
+        Outcome {
+            front: refined.front,
+            evaluations: scouted.evaluations + refined.evaluations,
+            run_bests: Vec::new(),
+        }
+    }
+
     /// Whether the search ran on the full mesh itself.
     fn search_is_full(&self) -> bool {
         self.source.search_fraction >= 1.0
@@ -474,9 +508,18 @@ fn prepare(model: &Mesh, config: &DecomposeConfig) -> Result<Prepared, Decompose
     let fraction = config.fidelity.vertex_fraction(model);
     let searched = fidelity::resample(model, fraction);
     let pose = best_pose(model, &config.objective.pose)?;
+    // The paper's methods, and a fidelity the user set, search as they are told.
+    let scouted = match config.fidelity {
+        Fidelity::Triangles(_) if config.search.method == Method::Hybrid => {
+            fidelity::scout_fraction(model, searched.mesh.face_count())
+                .map(|f| fidelity::resample(model, f))
+        }
+        _ => None,
+    };
     let source = SourceFacts {
         triangles: model.face_count(),
         search_triangles: searched.mesh.face_count(),
+        scout_triangles: scouted.as_ref().map(|s| s.mesh.face_count()),
         search_fraction: fraction.min(1.0),
         simplified_closed: searched.closed,
         volume_mm3: volume,
@@ -501,13 +544,20 @@ fn prepare(model: &Mesh, config: &DecomposeConfig) -> Result<Prepared, Decompose
         }
         objective
     };
+    let scout = scouted.map(|s| Objective::new(s.mesh, frame, volume, shrunk(s.simplified)));
     let polish_fraction = fidelity::polish_fraction(model, searched.mesh.face_count());
     let polish = (polish_fraction < 1.0).then(|| {
         let mid = fidelity::resample(model, polish_fraction);
         Objective::new(mid.mesh, frame, volume, shrunk(mid.simplified)).with_memo(None)
     });
+    let mut search = Objective::new(searched.mesh, frame, volume, shrunk(searched.simplified));
+    if scout.is_some() {
+        // It only refines the scout's finds, every gene moving: no memo hits.
+        search = search.with_memo(None);
+    }
     Ok(Prepared {
-        search: Objective::new(searched.mesh, frame, volume, shrunk(searched.simplified)),
+        search,
+        scout,
         polish,
         // A few hundred evaluations at most, each moving every gene: a memo of
         // full-resolution cells would hold memory for no hits.

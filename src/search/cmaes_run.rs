@@ -111,6 +111,7 @@ pub(crate) fn cmaes(
         planned: max_cuts * MAX_ITERATIONS,
     };
     let mut previous: (CutGenome, f64) = (Vec::new(), uncut.penalised());
+    let mut run_bests = Vec::new();
     for k in 1..=max_cuts {
         let run_seed = rng::sub_seed(config.seed, tag::CMAES * 1000 + k as u64);
         let mut start_rng = rng::stream(run_seed, u64::MAX, 0);
@@ -199,12 +200,14 @@ pub(crate) fn cmaes(
                 },
             );
             let seed = rng::sub_seed(run_seed, restart);
+            let mut run_best = None;
             loop {
                 let candidates = es.ask(seed);
                 let genomes: Vec<CutGenome> =
                     candidates.iter().map(|x| genome_from_genes(x)).collect();
                 let scored = state.evaluate_batch(&genomes);
                 let values: Vec<f64> = scored.iter().map(|s| s.1).collect();
+                run_best = scored.iter().cloned().fold(run_best, keep_best);
                 best = scored.into_iter().fold(best, keep_best);
                 state.iterations += 1;
                 progress(state.progress());
@@ -218,6 +221,7 @@ pub(crate) fn cmaes(
                     break;
                 }
             }
+            run_bests.extend(run_best.map(|(g, _)| g));
             let spent = state.evaluations - spent_before;
             tracing::debug!(
                 k,
@@ -298,6 +302,7 @@ pub(crate) fn cmaes(
     Outcome {
         front: state.archive.front(),
         evaluations: state.evaluations,
+        run_bests,
     }
 }
 

@@ -119,6 +119,10 @@ pub struct Outcome {
     pub front: Vec<Solution>,
     /// Fitness evaluations spent.
     pub evaluations: u64,
+    /// The best genome of each local run (CMA-ES start), off the front or on it: the
+    /// basins a refinement on a finer mesh looks at, since a basin the search mesh
+    /// ranks second may be first there. Empty for the methods without local runs.
+    pub run_bests: Vec<CutGenome>,
 }
 
 #[cfg(test)]

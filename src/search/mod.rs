@@ -34,4 +34,4 @@ pub use genome::{Cut, CutGenome, cut_genes, cut_plane, genome_from_genes};
 pub use memo::{MAX_CELL_BYTES, MIN_CELL_BYTES, MemoStats, default_cell_bytes};
 pub use objective::{Objective, ObjectiveConfig, Scored, ScoredPiece};
 pub use polish::{PolishConfig, polish};
-pub use run::search;
+pub use run::{refine, search};

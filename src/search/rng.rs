@@ -95,6 +95,8 @@ pub(crate) mod tag {
     pub const POLISH: u64 = 4;
     /// The polish of the chosen solution on the full mesh.
     pub const CHOSEN_POLISH: u64 = 6;
+    /// The polish of a scouted front on the search mesh.
+    pub const REFINE: u64 = 7;
 }
 
 #[cfg(test)]

@@ -46,6 +46,7 @@ fn uncut_only(uncut: Fitness) -> Outcome {
     Outcome {
         front: archive.front(),
         evaluations: 1,
+        run_bests: Vec::new(),
     }
 }
 
@@ -110,10 +111,16 @@ fn moga(
         config.generations,
         progress,
     );
-    let polished = polish_front(objective, config.seed, &mut archive);
+    let polished = polish_front(
+        objective,
+        config.seed,
+        &PolishConfig::default(),
+        &mut archive,
+    );
     Outcome {
         front: archive.front(),
         evaluations: evaluations + polished,
+        run_bests: Vec::new(),
     }
 }
 
@@ -180,26 +187,114 @@ fn nsga2(
     (archive, spent)
 }
 
+/// The polish of a refined front: wider and longer than MOGA's, since a coarse mesh's
+/// optimum may lie a few small basins away from the finer mesh's (on bunny_10pct, 15
+/// generations at σ 0.02 left one cut at 84.5 mm² where 30 at σ 0.05 reach 81.7).
+const REFINE_POLISH: PolishConfig = PolishConfig {
+    iterations: 30,
+    sigma: 0.05,
+    tol_fun_mm2: 1e-2,
+};
+
+/// Moves what a search found on a coarser mesh (`scouted`) onto `objective`'s mesh:
+/// its front and the best of each of its local runs scored there, then every feasible
+/// solution of the new front polished there, as MOGA's front is.
+///
+/// The coarse mesh finds the basins at a fraction of the cost; which basin is best,
+/// and the planes that leave the least overhang in it, are settled on the mesh whose
+/// figures are trusted.
+pub fn refine(objective: &Objective, scouted: &Outcome, seed: u64) -> Outcome {
+    let mut genomes: Vec<CutGenome> = Vec::new();
+    let candidates = scouted.front.iter().map(|s| &s.genome);
+    for g in candidates.chain(&scouted.run_bests) {
+        if !genomes.contains(g) {
+            genomes.push(g.clone());
+        }
+    }
+    let mut archive = Archive::default();
+    for (g, f) in genomes.iter().zip(evaluate_all(objective, &genomes)) {
+        archive.offer(g, f);
+    }
+    let seed = rng::sub_seed(seed, tag::REFINE);
+    let polished = polish_front(objective, seed, &REFINE_POLISH, &mut archive);
+    Outcome {
+        front: archive.front(),
+        evaluations: genomes.len() as u64 + polished,
+        run_bests: Vec::new(),
+    }
+}
+
 /// Fine-tunes every feasible front solution with a short, local CMA-ES and returns
 /// the evaluations it spent.
 ///
 /// NSGA-II's Gaussian mutation explores well but rarely settles a cut exactly onto
 /// the plane that removes the last overhang; a few generations of CMA-ES around each
 /// front point do that for a small part of the budget.
-fn polish_front(objective: &Objective, seed: u64, archive: &mut Archive) -> u64 {
+fn polish_front(
+    objective: &Objective,
+    seed: u64,
+    config: &PolishConfig,
+    archive: &mut Archive,
+) -> u64 {
     let mut spent = 0;
     for (i, start) in archive.front().into_iter().enumerate() {
         if !start.fitness.is_feasible() {
             continue;
         }
         let run_seed = rng::sub_seed(seed, tag::POLISH * 1000 + i as u64);
-        spent += polish(
-            objective,
-            &start.genome,
-            run_seed,
-            &PolishConfig::default(),
-            archive,
-        );
+        spent += polish(objective, &start.genome, run_seed, config, archive);
     }
     spent
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::mesh::simplify;
+    use crate::search::ObjectiveConfig;
+    use crate::test_meshes::synthetic_solid;
+
+    #[test]
+    fn a_refined_front_is_scored_on_the_finer_mesh_and_weighs_every_runs_best() {
+        let Some(mesh) = synthetic_solid("mushroom") else {
+            return;
+        };
+        let (frame, volume) = (mesh.aabb().unwrap(), mesh.signed_volume());
+        let coarse = simplify(&mesh, 0.4).mesh;
+        assert!(coarse.face_count() < mesh.face_count());
+        let config = ObjectiveConfig::default();
+        let fine = Objective::new(mesh, frame, volume, config);
+        let coarse = Objective::new(coarse, frame, volume, config);
+        let search_config = SearchConfig {
+            max_cuts: 1,
+            seed: 3,
+            ..SearchConfig::default()
+        };
+        let scouted = search(&coarse, &search_config, &mut |_| {});
+        assert!(!scouted.run_bests.is_empty());
+        // Only the runs' bests, not the front, hold the cut: a refinement that looked
+        // at the front alone would find nothing but the uncut model.
+        let only_runs = Outcome {
+            front: vec![scouted.front[0].clone()],
+            evaluations: 0,
+            run_bests: scouted.run_bests.clone(),
+        };
+        assert!(only_runs.front[0].genome.is_empty());
+        let refined = refine(&fine, &only_runs, 3);
+        let best_run = scouted
+            .run_bests
+            .iter()
+            .map(|g| fine.evaluate(g).penalised())
+            .fold(f64::INFINITY, f64::min);
+        let one_cut = refined
+            .front
+            .iter()
+            .find(|s| s.genome.len() == 1)
+            .expect("a one-cut solution");
+        assert!(one_cut.fitness.penalised() <= best_run);
+        for s in &refined.front {
+            assert_eq!(s.fitness, fine.evaluate(&s.genome), "{:?}", s.genome);
+        }
+        assert!(refined.evaluations > scouted.run_bests.len() as u64);
+    }
 }

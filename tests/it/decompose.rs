@@ -5,7 +5,7 @@ use cleave::search::Method;
 use glam::{DMat4, DVec3};
 use serde_json::Value;
 
-use crate::util::{sample, solid};
+use crate::util::{sample, shared_meshes, solid};
 
 fn cleave() -> Command {
     Command::cargo_bin("cleave").unwrap()
@@ -330,4 +330,50 @@ fn a_model_smaller_than_the_search_size_is_searched_as_given() {
     let v = sample_record(&["--search-triangles", "2000"]);
     let n = v["source"]["search_triangles"].as_f64().unwrap();
     assert!((1600.0..=2400.0).contains(&n), "{n}");
+}
+
+/// `cleave decompose MODEL ARGS --no-labels --json`: its record.
+fn record_of(model: &std::path::Path, args: &[&str]) -> Value {
+    let dir = tempfile::tempdir().unwrap();
+    let out = cleave()
+        .arg("decompose")
+        .arg(model)
+        .args(args)
+        .args(["--no-labels", "--json", "--out"])
+        .arg(dir.path())
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
+#[test]
+fn the_default_scouts_a_large_search_mesh_on_a_copy_and_still_finds_the_answer() {
+    let Some(shared) = shared_meshes() else {
+        return;
+    };
+    // 9,216 triangles, searched at 8,000 and scouted at 3,000; one cut leaves it clean.
+    let torus = shared.join("synthetic/torus.stl");
+    let v = record_of(&torus, &[]);
+    let source = &v["source"];
+    assert_eq!(source["search_triangles"], 8000, "{source}");
+    let scout = source["scout_triangles"].as_f64().expect("scouted");
+    assert!((2400.0..=3600.0).contains(&scout), "{scout}");
+    assert_eq!(v["cuts"].as_array().unwrap().len(), 1);
+    assert!(
+        v["overhang_mm2"].as_f64().unwrap() < 1.0,
+        "{}",
+        v["overhang_mm2"]
+    );
+    // The paper's methods search as they are told.
+    let v = record_of(&torus, &QUICK_MOGA);
+    assert!(
+        v["source"].get("scout_triangles").is_none(),
+        "{}",
+        v["source"]
+    );
 }

@@ -103,6 +103,7 @@ impl Record {
                     best_pose: r(best, 4),
                 },
                 search_triangles: d.source.search_triangles,
+                scout_triangles: d.source.scout_triangles,
                 repair: d.source.repair.map(|rep| crate::mesh::RepairReport {
                     filled_area_mm2: r(rep.filled_area_mm2, 2),
                     ..rep

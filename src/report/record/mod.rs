@@ -129,6 +129,9 @@ pub struct SourceRecord {
     pub overhang_mm2: SourceOverhang,
     /// Triangles of the mesh the search evaluated.
     pub search_triangles: usize,
+    /// Triangles of the coarser copy the search scouted on first, when it did.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub scout_triangles: Option<usize>,
     /// What repair did before the cut, when the file was not a closed solid; the
     /// volume above is the repaired model's.
     #[serde(default, skip_serializing_if = "Option::is_none")]

@@ -198,6 +198,7 @@ fn every_key_the_readme_documents_is_written() {
     // Written before the search chose its own size and the front was re-scored on
     // the full mesh: a record written now has both figures.
     record.settings.search_triangles = Some(8000);
+    record.source.scout_triangles = Some(3000);
     for p in &mut record.pareto {
         p.search_overhang_mm2 = Some(p.overhang_mm2);
     }
