@@ -9,8 +9,8 @@ pub const DEFAULT_SEARCH_TRIANGLES: usize = 8_000;
 /// The polish mesh is at most this many times the search mesh (80 k triangles by
 /// default): the full mesh when it is no larger, a copy of that size otherwise, whose
 /// polish would otherwise cost more than the search. The last mm² are in the full
-/// mesh's own facets, which no copy has: on the full bunny (70 k) the polish reached
-/// 102.7–103.9 mm² on the full mesh, 103.7–105.0 on a 64 k copy, 105–106 on 32 k.
+/// mesh's own facets, which no copy has: on the full bunny (70 k), over three seeds,
+/// the polish reached 102.6–103.9 mm² on the full mesh and 103.7–105.0 on a 64 k copy.
 const POLISH_SCALE: usize = 10;
 
 /// The search scouts on a copy of about this many triangles when the search mesh has

@@ -27,8 +27,8 @@ use realise::{number_pieces, realise};
 const SIMPLIFIED_FIT_MARGIN: f64 = 0.02;
 
 /// The polish of the chosen solution: twice as long as MOGA's polish of every front
-/// point (it runs once), still local. On the full bunny 20 generations left one cut at
-/// 103.3–105.4 mm² over three seeds, 30–40 at 102.7–104.4.
+/// point (it runs once), still local. On the full bunny, over three seeds, 20
+/// generations left its one cut at 103.3–104.3 mm², 30 at 102.6–103.9.
 const CHOSEN_POLISH: PolishConfig = PolishConfig {
     iterations: 30,
     sigma: 0.02,
@@ -508,9 +508,11 @@ fn prepare(model: &Mesh, config: &DecomposeConfig) -> Result<Prepared, Decompose
     let fraction = config.fidelity.vertex_fraction(model);
     let searched = fidelity::resample(model, fraction);
     let pose = best_pose(model, &config.objective.pose)?;
-    // The paper's methods, and a fidelity the user set, search as they are told.
+    // The paper's methods, and a fidelity the user set, search as they are told; with
+    // no cut allowed there is nothing to scout.
+    let scouts = config.search.method == Method::Hybrid && config.search.max_cuts > 0;
     let scouted = match config.fidelity {
-        Fidelity::Triangles(_) if config.search.method == Method::Hybrid => {
+        Fidelity::Triangles(_) if scouts => {
             fidelity::scout_fraction(model, searched.mesh.face_count())
                 .map(|f| fidelity::resample(model, f))
         }
