@@ -269,12 +269,21 @@ fn apply_reproduces_a_stored_solution() {
     assert!(o["feasible"].as_bool().unwrap());
 }
 
-/// `cleave decompose` of the bundled sample with `args`, labels off: its record.
+/// `cleave decompose` of the bundled sample with a quick NSGA-II and `args`, labels
+/// off: its record.
 fn sample_record(args: &[&str]) -> Value {
+    record_of(None, &[&QUICK_MOGA[..], args].concat())
+}
+
+/// `cleave decompose [MODEL] ARGS`, labels off: its record.
+fn record_of(model: Option<&std::path::Path>, args: &[&str]) -> Value {
     let dir = tempfile::tempdir().unwrap();
-    let out = cleave()
-        .arg("decompose")
-        .args(QUICK_MOGA)
+    let mut cmd = cleave();
+    cmd.arg("decompose");
+    if let Some(model) = model {
+        cmd.arg(model);
+    }
+    let out = cmd
         .args(args)
         .args(["--no-labels", "--json", "--out"])
         .arg(dir.path())
@@ -332,25 +341,6 @@ fn a_model_smaller_than_the_search_size_is_searched_as_given() {
     assert!((1600.0..=2400.0).contains(&n), "{n}");
 }
 
-/// `cleave decompose MODEL ARGS --no-labels --json`: its record.
-fn record_of(model: &std::path::Path, args: &[&str]) -> Value {
-    let dir = tempfile::tempdir().unwrap();
-    let out = cleave()
-        .arg("decompose")
-        .arg(model)
-        .args(args)
-        .args(["--no-labels", "--json", "--out"])
-        .arg(dir.path())
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    serde_json::from_slice(&out.stdout).unwrap()
-}
-
 #[test]
 fn the_default_scouts_a_large_search_mesh_on_a_copy_and_still_finds_the_answer() {
     let Some(shared) = shared_meshes() else {
@@ -358,7 +348,7 @@ fn the_default_scouts_a_large_search_mesh_on_a_copy_and_still_finds_the_answer()
     };
     // 9,216 triangles, searched at 8,000 and scouted at 3,000; one cut leaves it clean.
     let torus = shared.join("synthetic/torus.stl");
-    let v = record_of(&torus, &[]);
+    let v = record_of(Some(torus.as_path()), &[]);
     let source = &v["source"];
     assert_eq!(source["search_triangles"], 8000, "{source}");
     let scout = source["scout_triangles"].as_f64().expect("scouted");
@@ -370,7 +360,7 @@ fn the_default_scouts_a_large_search_mesh_on_a_copy_and_still_finds_the_answer()
         v["overhang_mm2"]
     );
     // The paper's methods search as they are told.
-    let v = record_of(&torus, &QUICK_MOGA);
+    let v = record_of(Some(torus.as_path()), &QUICK_MOGA);
     assert!(
         v["source"].get("scout_triangles").is_none(),
         "{}",
