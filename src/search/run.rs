@@ -297,4 +297,41 @@ mod tests {
         }
         assert!(refined.evaluations > scouted.run_bests.len() as u64);
     }
+
+    #[test]
+    fn a_refined_front_is_the_same_on_one_and_two_threads() {
+        let Some(mesh) = synthetic_solid("mushroom") else {
+            return;
+        };
+        let (frame, volume) = (mesh.aabb().unwrap(), mesh.signed_volume());
+        let coarse = Objective::new(
+            simplify(&mesh, 0.4).mesh,
+            frame,
+            volume,
+            ObjectiveConfig::default(),
+        );
+        let fine = Objective::new(mesh, frame, volume, ObjectiveConfig::default());
+        let config = SearchConfig {
+            max_cuts: 2,
+            seed: 9,
+            ..SearchConfig::default()
+        };
+        let on = |threads: usize| {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .expect("thread pool");
+            pool.install(|| {
+                let scouted = search(&coarse, &config, &mut |_| {});
+                let refined = refine(&fine, &scouted, config.seed);
+                let front: Vec<_> = refined
+                    .front
+                    .iter()
+                    .map(|s| (s.genome.clone(), s.fitness))
+                    .collect();
+                (front, refined.evaluations)
+            })
+        };
+        assert_eq!(on(1), on(2));
+    }
 }
