@@ -112,6 +112,9 @@ pub(crate) fn cmaes(
     };
     let mut previous: (CutGenome, f64) = (Vec::new(), uncut.penalised());
     let mut run_bests = Vec::new();
+    // The best genome of the last cut count whose cuts all split material: the base of
+    // the next one's scouts when that count gained nothing over fewer cuts.
+    let mut last_cutting: Option<(CutGenome, f64)> = None;
     for k in 1..=max_cuts {
         let run_seed = rng::sub_seed(config.seed, tag::CMAES * 1000 + k as u64);
         let mut start_rng = rng::stream(run_seed, u64::MAX, 0);
@@ -124,6 +127,7 @@ pub(crate) fn cmaes(
         let mut best: Option<(CutGenome, f64)> = None;
         // Hybrid, one cut: the starts of the first restarts, best basin first.
         let mut basins: Vec<CutGenome> = Vec::new();
+        let mut k_cutting: Option<(CutGenome, f64)> = None;
         let (mut mean, mut sigma) = (random_genome(&mut start_rng), SIGMA_RANDOM);
         if improved {
             let lambda = CmaEs::new(mean.concat(), sigma, CmaConfig::default()).lambda();
@@ -135,8 +139,13 @@ pub(crate) fn cmaes(
             let mut scouts: Vec<CutGenome> = (0..per_lambda * lambda)
                 .map(|_| random_genome(&mut start_rng))
                 .collect();
+            let base = if adaptive {
+                scout_base(&previous.0, last_cutting.as_ref().map(|c| &c.0), k)
+            } else {
+                previous.0.clone()
+            };
             let mut with_previous = |cut: Cut| {
-                let mut g = previous.0.clone();
+                let mut g = base.clone();
                 g.push(cut);
                 g
             };
@@ -157,11 +166,8 @@ pub(crate) fn cmaes(
             // Hybrid: start from the best scout whose every cut splits material. One
             // with an inert new cut often ties for best (a cut that misses adds no
             // piece), but CMA-ES cannot move a cut that changes nothing.
-            let cutting = counted
-                .iter()
-                .filter(|(g, _, cuts)| *cuts as usize == g.len())
-                .map(|(g, v, _)| (g.clone(), *v))
-                .fold(None, keep_best);
+            let cutting = best_cutting(None, &counted, k);
+            k_cutting = cutting.clone();
             let scored: Vec<(CutGenome, f64)> =
                 counted.into_iter().map(|(g, v, _)| (g, v)).collect();
             if adaptive && k == 1 {
@@ -205,7 +211,10 @@ pub(crate) fn cmaes(
                 let candidates = es.ask(seed);
                 let genomes: Vec<CutGenome> =
                     candidates.iter().map(|x| genome_from_genes(x)).collect();
-                let scored = state.evaluate_batch(&genomes);
+                let counted = state.evaluate_counted(&genomes);
+                k_cutting = best_cutting(k_cutting, &counted, k);
+                let scored: Vec<(CutGenome, f64)> =
+                    counted.into_iter().map(|(g, v, _)| (g, v)).collect();
                 let values: Vec<f64> = scored.iter().map(|s| s.1).collect();
                 run_best = scored.iter().cloned().fold(run_best, keep_best);
                 best = scored.into_iter().fold(best, keep_best);
@@ -279,6 +288,7 @@ pub(crate) fn cmaes(
                 }
             }
         }
+        last_cutting = k_cutting;
         let Some(best) = best else { break };
         // The paper's rule: stop once k cuts are no better than k − 1. Seeded runs go
         // on: one k that found nothing better does not mean k + 1 will not, and the
@@ -391,15 +401,8 @@ struct State<'a> {
 }
 
 impl State<'_> {
-    /// Evaluates in parallel, records every result, returns (genome, penalised value).
-    fn evaluate_batch(&mut self, genomes: &[CutGenome]) -> Vec<(CutGenome, f64)> {
-        self.evaluate_counted(genomes)
-            .into_iter()
-            .map(|(g, v, _)| (g, v))
-            .collect()
-    }
-
-    /// As [`State::evaluate_batch`], with each genome's number of effective cuts.
+    /// Evaluates in parallel and records every result: (genome, penalised value,
+    /// effective cuts) for each.
     fn evaluate_counted(&mut self, genomes: &[CutGenome]) -> Vec<(CutGenome, f64, u32)> {
         let scores = evaluate_all(self.objective, genomes);
         self.evaluations += scores.len() as u64;
@@ -421,6 +424,30 @@ impl State<'_> {
             best_overhang_mm2: self.archive.best_overhang(),
         }
     }
+}
+
+/// Hybrid: the genome the scouts of `k` cuts add a cut to. That is the best so far,
+/// unless the last cut count gained nothing, so that the best has fewer than k − 1
+/// cuts: cuts added to it would search that count again (fertility_10pct's third cuts
+/// did), so they go on the last count's best genome whose cuts all split material.
+fn scout_base(best: &CutGenome, last_cutting: Option<&CutGenome>, k: usize) -> CutGenome {
+    match last_cutting {
+        Some(g) if best.len() + 1 < k && g.len() + 1 == k => g.clone(),
+        _ => best.clone(),
+    }
+}
+
+/// The better of `best` and the best of `counted` with `k` cuts that all split material.
+fn best_cutting(
+    best: Option<(CutGenome, f64)>,
+    counted: &[(CutGenome, f64, u32)],
+    k: usize,
+) -> Option<(CutGenome, f64)> {
+    counted
+        .iter()
+        .filter(|(g, _, cuts)| g.len() == k && *cuts as usize == k)
+        .map(|(g, v, _)| (g.clone(), *v))
+        .fold(best, keep_best)
 }
 
 /// The better of two (genome, value) pairs; the earlier wins ties.
@@ -456,6 +483,21 @@ mod tests {
             .build()
             .expect("thread pool");
         pool.install(|| search(objective, &config, &mut |_| {}))
+    }
+
+    #[test]
+    fn cuts_are_added_to_a_genome_one_cut_short() {
+        let cut = |x: f64| [x, 0.5, 0.5, 0.0, 0.0];
+        let one = vec![cut(0.3)];
+        let two = vec![cut(0.4), cut(0.6)];
+        // The second cut count gained nothing: its best cutting pair is the base.
+        assert_eq!(scout_base(&one, Some(&two), 3), two);
+        // It gained: the best so far is the pair itself.
+        assert_eq!(scout_base(&two, Some(&two), 3), two);
+        // Nothing of the last count split material, or it is not one cut short.
+        assert_eq!(scout_base(&one, None, 3), one);
+        assert_eq!(scout_base(&one, Some(&one), 3), one);
+        assert_eq!(scout_base(&one, Some(&two), 2), one);
     }
 
     #[test]
