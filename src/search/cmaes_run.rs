@@ -114,7 +114,7 @@ pub(crate) fn cmaes(
     let mut run_bests = Vec::new();
     // The best genome of the last cut count whose cuts all split material: the base of
     // the next one's scouts when that count gained nothing over fewer cuts.
-    let mut last_cutting: Option<(CutGenome, f64)> = None;
+    let mut last_cutting: Option<CutGenome> = None;
     for k in 1..=max_cuts {
         let run_seed = rng::sub_seed(config.seed, tag::CMAES * 1000 + k as u64);
         let mut start_rng = rng::stream(run_seed, u64::MAX, 0);
@@ -140,7 +140,7 @@ pub(crate) fn cmaes(
                 .map(|_| random_genome(&mut start_rng))
                 .collect();
             let base = if adaptive {
-                scout_base(&previous.0, last_cutting.as_ref().map(|c| &c.0), k)
+                scout_base(&previous.0, last_cutting.as_ref(), k)
             } else {
                 previous.0.clone()
             };
@@ -288,7 +288,7 @@ pub(crate) fn cmaes(
                 }
             }
         }
-        last_cutting = k_cutting;
+        last_cutting = k_cutting.map(|(g, _)| g);
         let Some(best) = best else { break };
         // The paper's rule: stop once k cuts are no better than k − 1. Seeded runs go
         // on: one k that found nothing better does not mean k + 1 will not, and the

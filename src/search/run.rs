@@ -254,17 +254,24 @@ mod tests {
     use crate::search::ObjectiveConfig;
     use crate::test_meshes::synthetic_solid;
 
-    #[test]
-    fn a_refined_front_is_scored_on_the_finer_mesh_and_weighs_every_runs_best() {
-        let Some(mesh) = synthetic_solid("mushroom") else {
-            return;
-        };
-        let (frame, volume) = (mesh.aabb().unwrap(), mesh.signed_volume());
+    /// The mushroom and a coarser copy of it, as objectives: (coarse, fine).
+    fn coarse_and_fine() -> Option<(Objective, Objective)> {
+        let mesh = synthetic_solid("mushroom")?;
+        let (frame, volume) = (mesh.aabb()?, mesh.signed_volume());
         let coarse = simplify(&mesh, 0.4).mesh;
         assert!(coarse.face_count() < mesh.face_count());
         let config = ObjectiveConfig::default();
-        let fine = Objective::new(mesh, frame, volume, config);
-        let coarse = Objective::new(coarse, frame, volume, config);
+        Some((
+            Objective::new(coarse, frame, volume, config),
+            Objective::new(mesh, frame, volume, config),
+        ))
+    }
+
+    #[test]
+    fn a_refined_front_is_scored_on_the_finer_mesh_and_weighs_every_runs_best() {
+        let Some((coarse, fine)) = coarse_and_fine() else {
+            return;
+        };
         let search_config = SearchConfig {
             max_cuts: 1,
             seed: 3,
@@ -300,17 +307,9 @@ mod tests {
 
     #[test]
     fn a_refined_front_is_the_same_on_one_and_two_threads() {
-        let Some(mesh) = synthetic_solid("mushroom") else {
+        let Some((coarse, fine)) = coarse_and_fine() else {
             return;
         };
-        let (frame, volume) = (mesh.aabb().unwrap(), mesh.signed_volume());
-        let coarse = Objective::new(
-            simplify(&mesh, 0.4).mesh,
-            frame,
-            volume,
-            ObjectiveConfig::default(),
-        );
-        let fine = Objective::new(mesh, frame, volume, ObjectiveConfig::default());
         let config = SearchConfig {
             max_cuts: 2,
             seed: 9,
