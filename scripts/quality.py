@@ -50,9 +50,10 @@ def main():
             chosen = [(len(d["cuts"]), d["overhang_mm2"]) for d in rows]
             ch = ", ".join(f"{c}/{o:.0f}" for c, o in chosen)
             ev = statistics.median(d["evaluations"] for d in rows)
-            wall = statistics.median(d["wall_s"] for d in rows)
+            walls = [d["wall_s"] for d in rows]
+            wall = f"{statistics.median(walls):.1f} ({min(walls):.1f}–{max(walls):.1f})"
             uncut = rows[0]["source"]["overhang_mm2"]["best_pose"]
-            print(f"| {model} | {method} | {uncut:.0f} | {cell(1)} | {cell(2)} | {cell(3)} | {ch} | {ev:.0f} | {wall:.1f} |", flush=True)
+            print(f"| {model} | {method} | {uncut:.0f} | {cell(1)} | {cell(2)} | {cell(3)} | {ch} | {ev:.0f} | {wall} |", flush=True)
 
 
 if __name__ == "__main__":
