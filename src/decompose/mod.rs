@@ -31,6 +31,7 @@ const SIMPLIFIED_FIT_MARGIN: f64 = 0.02;
 /// generations left its one cut at 103.3–104.3 mm², 30 at 102.6–103.9.
 const CHOSEN_POLISH: PolishConfig = PolishConfig {
     iterations: 30,
+    evaluations: crate::search::POLISH_EVALUATIONS,
     sigma: 0.02,
     tol_fun_mm2: 1e-2,
 };

@@ -8,6 +8,7 @@ use super::front::{Archive, Outcome, Progress};
 use super::genome::{Cut, CutGenome, across_seam, genome_from_genes};
 use super::objective::{Objective, evaluate_all};
 use super::rng::{self, tag};
+use super::scout_cuts::{axis_cuts, model_grid_cuts, piece_grid_cuts};
 
 /// Generations one CMA-ES run may take at most.
 const MAX_ITERATIONS: usize = 150;
@@ -20,8 +21,20 @@ const SIGMA_RANDOM: f64 = 0.3;
 const SIGMA_SEEDED: f64 = 0.15;
 /// Step size for a restart continuing a basin across an angle seam.
 const SIGMA_ACROSS_SEAM: f64 = 0.03;
-/// Evaluations one cut count may use, restarts included (improved mode only).
+/// Fixed schedule: evaluations each cut count after the first may use, restarts
+/// included.
 const BUDGET_PER_K: u64 = 1200;
+/// Hybrid, two cuts and more: evaluations one cut count may use, scouts, extension
+/// runs and restarts included ...
+const BUDGET_MORE_CUTS: u64 = 2150;
+/// ... of which the scouts and extension runs (the new cut alone) may use this many.
+const BUDGET_EXTEND: u64 = 1650;
+/// Hybrid: extension runs start from up to this many distinct new cuts of the scouts ...
+const EXTEND_BASINS: usize = 20;
+/// ... and each takes at most this many generations.
+const EXTEND_GENERATIONS: usize = 12;
+/// Step size of a local run: an extension, or all cuts settled together after them.
+const SIGMA_LOCAL: f64 = 0.05;
 /// The single cut gets a larger budget: its evaluations are the cheapest (two
 /// pieces) and every later k starts from it.
 const BUDGET_ONE_CUT: u64 = 4000;
@@ -128,6 +141,8 @@ pub(crate) fn cmaes(
         // Hybrid, one cut: the starts of the first restarts, best basin first.
         let mut basins: Vec<CutGenome> = Vec::new();
         let mut k_cutting: Option<(CutGenome, f64)> = None;
+        // Whether extension runs came before the restarts.
+        let mut extended = false;
         let (mut mean, mut sigma) = (random_genome(&mut start_rng), SIGMA_RANDOM);
         if improved {
             let lambda = CmaEs::new(mean.concat(), sigma, CmaConfig::default()).lambda();
@@ -160,7 +175,11 @@ pub(crate) fn cmaes(
                 // The grid's cuts: alone for the first cut, added to the best so far
                 // after it. A few random additions rarely land in the narrow basin of
                 // a second cut that must meet one feature (fertility's arms).
-                scouts.extend(grid_cuts(k == 1).into_iter().map(with_previous));
+                scouts.extend(model_grid_cuts(k == 1).into_iter().map(&mut with_previous));
+                if k > 1 {
+                    let piece = piece_grid_cuts(objective, &base);
+                    scouts.extend(piece.into_iter().map(with_previous));
+                }
             }
             let counted = state.evaluate_counted(&scouts);
             // Hybrid: start from the best scout whose every cut splits material. One
@@ -168,6 +187,11 @@ pub(crate) fn cmaes(
             // piece), but CMA-ES cannot move a cut that changes nothing.
             let cutting = best_cutting(None, &counted, k);
             k_cutting = cutting.clone();
+            let extensions = if adaptive && k > 1 {
+                extension_starts(&counted, &base)
+            } else {
+                Vec::new()
+            };
             let scored: Vec<(CutGenome, f64)> =
                 counted.into_iter().map(|(g, v, _)| (g, v)).collect();
             if adaptive && k == 1 {
@@ -189,12 +213,62 @@ pub(crate) fn cmaes(
                 mean = g;
                 sigma = SIGMA_SEEDED;
             }
+            // Hybrid, a further cut: first the new cut alone, from each of the scouts'
+            // basins in turn, the cuts before it held (their cells and poses come from
+            // the memo, so these runs are cheap); then all cuts together, close by.
+            // One run of all cuts from the best scout found fertility_10pct's second
+            // cut (a basin about 0.05 wide in each gene) on one seed in three.
+            for (i, cut) in extensions.iter().enumerate() {
+                if is_clean(&best) {
+                    break;
+                }
+                let mut es = CmaEs::new(
+                    cut.to_vec(),
+                    SIGMA_LOCAL,
+                    CmaConfig {
+                        max_iterations: EXTEND_GENERATIONS,
+                        tol_fun: TOL_FUN_MM2,
+                        ..CmaConfig::default()
+                    },
+                );
+                let cap = spent_before + BUDGET_EXTEND;
+                if state.evaluations + (es.lambda() * EXTEND_GENERATIONS) as u64 > cap {
+                    break;
+                }
+                let seed = rng::sub_seed(run_seed, EXTENSION_SEEDS + i as u64);
+                let run = state.run(&mut es, seed, &base, k, Some(cap), progress);
+                k_cutting = run.cutting.into_iter().fold(k_cutting, keep_best);
+                best = run.best.clone().into_iter().fold(best, keep_best);
+                run_bests.extend(run.best.map(|(g, _)| g));
+            }
+            extended = !extensions.is_empty();
+            if extended {
+                tracing::debug!(
+                    k,
+                    spent = state.evaluations - spent_before,
+                    best = best.as_ref().map_or(f64::NAN, |b| b.1),
+                    "cma-es extensions ended"
+                );
+                if let Some((g, _)) = k_cutting.clone().or(best.clone()) {
+                    mean = g;
+                    sigma = SIGMA_LOCAL;
+                }
+            }
         }
-        let budget = if k == 1 { BUDGET_ONE_CUT } else { BUDGET_PER_K };
+        let budget = match k {
+            1 => BUDGET_ONE_CUT,
+            _ if adaptive => BUDGET_MORE_CUTS,
+            _ => BUDGET_PER_K,
+        };
         let mut lambda = None;
         let mut before_restart = best.as_ref().map_or(f64::INFINITY, |b| b.1);
         let mut misses = 0;
         for restart in 0u64.. {
+            // Nothing left to remove (the scouts found a clean print): a run would
+            // only wander among zeros until its budget ran out.
+            if adaptive && is_clean(&best) {
+                break;
+            }
             let mut es = CmaEs::new(
                 mean.concat(),
                 sigma,
@@ -206,31 +280,14 @@ pub(crate) fn cmaes(
                 },
             );
             let seed = rng::sub_seed(run_seed, restart);
-            let mut run_best = None;
-            loop {
-                let candidates = es.ask(seed);
-                let genomes: Vec<CutGenome> =
-                    candidates.iter().map(|x| genome_from_genes(x)).collect();
-                let counted = state.evaluate_counted(&genomes);
-                k_cutting = best_cutting(k_cutting, &counted, k);
-                let scored: Vec<(CutGenome, f64)> =
-                    counted.into_iter().map(|(g, v, _)| (g, v)).collect();
-                let values: Vec<f64> = scored.iter().map(|s| s.1).collect();
-                run_best = scored.iter().cloned().fold(run_best, keep_best);
-                best = scored.into_iter().fold(best, keep_best);
-                state.iterations += 1;
-                progress(state.progress());
-                if es.tell(&candidates, &values).is_some() {
-                    break;
-                }
-                // The budget of a k is a cap, not a hope: an IPOP restart's doubled
-                // population may take 150 generations, and once ran the full
-                // bunny's five cuts 3.4 times over their budget for nothing.
-                if improved && state.evaluations - spent_before + es.lambda() as u64 > budget {
-                    break;
-                }
-            }
-            run_bests.extend(run_best.map(|(g, _)| g));
+            // The budget of a k is a cap, not a hope: an IPOP restart's doubled
+            // population may take 150 generations, and once ran the full bunny's five
+            // cuts 3.4 times over their budget for nothing.
+            let cap = improved.then_some(spent_before + budget);
+            let run = state.run(&mut es, seed, &[], k, cap, progress);
+            k_cutting = run.cutting.into_iter().fold(k_cutting, keep_best);
+            best = run.best.clone().into_iter().fold(best, keep_best);
+            run_bests.extend(run.best.map(|(g, _)| g));
             let spent = state.evaluations - spent_before;
             tracing::debug!(
                 k,
@@ -245,11 +302,13 @@ pub(crate) fn cmaes(
                 break;
             }
             // The first run from a seeded start often stalls where it began, and the
-            // wider second one finds the better basin: the first does not count.
+            // wider second one finds the better basin: the first does not count,
+            // unless it set out from where the extension runs ended, close by.
             // After that, a restart that gained nothing means the basin is done; the
             // one-cut landscape is many-basined, so there it takes two in a row.
             let now = best.as_ref().map_or(f64::INFINITY, |b| b.1);
-            if restart as usize >= basins.len().max(1) {
+            let uncounted = if extended { 0 } else { basins.len().max(1) };
+            if restart as usize >= uncounted {
                 misses = if gains(before_restart, now) {
                     0
                 } else {
@@ -321,33 +380,22 @@ const ONE_CUT_BASINS: usize = 3;
 /// Genes farther apart than this (largest difference) are in different basins.
 const BASIN_SEPARATION: f64 = 0.2;
 
-/// Single cuts on a grid: directions spread over the half sphere, each at offsets
-/// through the box. Random scouts cluster and leave holes; a narrow basin (a cut that
-/// must be level with one feature) is found more often by a grid. The `fine` grid
-/// (96 × 9, for the first cut, whose evaluations are the cheapest) found the horse's
-/// 24 mm² cut on every seed where 48 × 7 missed it on one in three; later cuts add
-/// 48 × 7 to the best so far.
-fn grid_cuts(fine: bool) -> Vec<Cut> {
-    let (directions, offsets) = if fine { (96, 9) } else { (48, 7) };
-    let unit = crate::mesh::Aabb {
-        min: glam::DVec3::ZERO,
-        max: glam::DVec3::ONE,
-    };
-    let golden = std::f64::consts::PI * (3.0 - 5f64.sqrt());
-    let mut cuts = Vec::with_capacity(directions * offsets);
-    for i in 0..directions {
-        let z = 1.0 - (i as f64 + 0.5) / directions as f64;
-        let r = (1.0 - z * z).sqrt();
-        let t = golden * i as f64;
-        let n = glam::DVec3::new(r * t.cos(), r * t.sin(), z);
-        for j in 1..=offsets {
-            // Along the direction through the box's centre, in box fractions.
-            let along = j as f64 / (offsets + 1) as f64 - 0.5;
-            let point = glam::DVec3::splat(0.5) + n * along;
-            cuts.push(super::genome::cut_genes(point, n, &unit));
-        }
-    }
-    cuts
+/// Extension runs seed their streams from here on, clear of the restarts' numbers.
+const EXTENSION_SEEDS: u64 = 1 << 32;
+
+/// Hybrid: the new cuts of the scouts that add one cut to `base`, every cut splitting
+/// material, from distinct basins, best first (at most [`EXTEND_BASINS`]).
+fn extension_starts(counted: &[(CutGenome, f64, u32)], base: &CutGenome) -> Vec<Cut> {
+    let k = base.len() + 1;
+    let extending: Vec<(CutGenome, f64)> = counted
+        .iter()
+        .filter(|(g, _, cuts)| g.len() == k && *cuts as usize == k && g[..k - 1] == base[..])
+        .map(|(g, v, _)| (vec![g[k - 1]], *v))
+        .collect();
+    distinct_basins(&extending, EXTEND_BASINS)
+        .into_iter()
+        .map(|g| g[0])
+        .collect()
 }
 
 /// Up to `count` of the best scored genomes, no two within [`BASIN_SEPARATION`] of
@@ -375,23 +423,6 @@ fn distinct_basins(scored: &[(CutGenome, f64)], count: usize) -> Vec<CutGenome> 
     picked
 }
 
-/// Cuts square to the model's axes at a few heights: models are mostly designed
-/// axis-aligned, so these are cheap, often good starts that random genes rarely hit.
-fn axis_cuts() -> Vec<Cut> {
-    const OFFSETS: [f64; 5] = [1.0 / 6.0, 2.0 / 6.0, 0.5, 4.0 / 6.0, 5.0 / 6.0];
-    // (a, b) of +X, −Y and +Z (see `cut_normal`), and the gene the offset moves.
-    const AXES: [(f64, f64, usize); 3] = [(0.0, 0.5, 0), (0.5, 0.0, 1), (0.0, 0.0, 2)];
-    AXES.iter()
-        .flat_map(|&(a, b, axis)| {
-            OFFSETS.iter().map(move |&t| {
-                let mut cut = [0.5, 0.5, 0.5, a, b];
-                cut[axis] = t;
-                cut
-            })
-        })
-        .collect()
-}
-
 struct State<'a> {
     objective: &'a Objective,
     archive: Archive,
@@ -400,7 +431,53 @@ struct State<'a> {
     planned: usize,
 }
 
+/// What one CMA-ES run found.
+#[derive(Default)]
+struct Run {
+    /// Its best genome and value.
+    best: Option<(CutGenome, f64)>,
+    /// Its best genome whose every cut splits material.
+    cutting: Option<(CutGenome, f64)>,
+}
+
 impl State<'_> {
+    /// Runs `es` until it stops, or until its next generation would take the
+    /// evaluations past `cap`. Each candidate's cuts follow `prefix`, cuts the run
+    /// holds fixed; `k` is the length of the genomes.
+    fn run(
+        &mut self,
+        es: &mut CmaEs,
+        seed: u64,
+        prefix: &[Cut],
+        k: usize,
+        cap: Option<u64>,
+        progress: &mut dyn FnMut(Progress),
+    ) -> Run {
+        let mut run = Run::default();
+        loop {
+            let candidates = es.ask(seed);
+            let genomes: Vec<CutGenome> = candidates
+                .iter()
+                .map(|x| [prefix, &genome_from_genes(x)].concat())
+                .collect();
+            let counted = self.evaluate_counted(&genomes);
+            run.cutting = best_cutting(run.cutting, &counted, k);
+            let values: Vec<f64> = counted.iter().map(|c| c.1).collect();
+            run.best = counted
+                .into_iter()
+                .map(|(g, v, _)| (g, v))
+                .fold(run.best, keep_best);
+            self.iterations += 1;
+            progress(self.progress());
+            if es.tell(&candidates, &values).is_some() {
+                return run;
+            }
+            if cap.is_some_and(|cap| self.evaluations + es.lambda() as u64 > cap) {
+                return run;
+            }
+        }
+    }
+
     /// Evaluates in parallel and records every result: (genome, penalised value,
     /// effective cuts) for each.
     fn evaluate_counted(&mut self, genomes: &[CutGenome]) -> Vec<(CutGenome, f64, u32)> {
@@ -448,6 +525,11 @@ fn best_cutting(
         .filter(|(g, _, cuts)| g.len() == k && *cuts as usize == k)
         .map(|(g, v, _)| (g.clone(), *v))
         .fold(best, keep_best)
+}
+
+/// Whether `best` leaves nothing to remove.
+fn is_clean(best: &Option<(CutGenome, f64)>) -> bool {
+    best.as_ref().is_some_and(|b| b.1 <= 0.0)
 }
 
 /// The better of two (genome, value) pairs; the earlier wins ties.
@@ -498,6 +580,52 @@ mod tests {
         assert_eq!(scout_base(&one, None, 3), one);
         assert_eq!(scout_base(&one, Some(&one), 3), one);
         assert_eq!(scout_base(&one, Some(&two), 2), one);
+    }
+
+    #[test]
+    fn extensions_start_from_distinct_cutting_additions_to_the_base_best_first() {
+        let cut = |x: f64| [x, 0.5, 0.5, 0.0, 0.0];
+        let base = vec![cut(0.3)];
+        let with = |x: f64| vec![cut(0.3), cut(x)];
+        let counted = vec![
+            (with(0.6), 40.0, 2),
+            // Inert: its new cut splits nothing, so an extension could not move it.
+            (with(0.9), 10.0, 1),
+            // Not an addition to the base.
+            (vec![cut(0.4), cut(0.7)], 5.0, 2),
+            // The same basin as the 40.0 (within the separation), worse.
+            (with(0.65), 45.0, 2),
+            (with(0.1), 30.0, 2),
+            (with(0.2), f64::INFINITY, 2),
+        ];
+        // Best first; the infeasible one is no start.
+        assert_eq!(extension_starts(&counted, &base), vec![cut(0.1), cut(0.6)]);
+    }
+
+    #[test]
+    fn a_run_holds_its_prefix_fixed_and_stops_at_its_cap() {
+        let Some(obj) = objective("mushroom") else {
+            return;
+        };
+        let prefix = vec![[0.5, 0.5, 0.9, 0.0, 0.0]];
+        let mut state = State {
+            objective: &obj,
+            archive: Archive::default(),
+            evaluations: 0,
+            iterations: 0,
+            planned: 1,
+        };
+        let mut es = CmaEs::new(
+            vec![0.5, 0.5, 0.4, 0.0, 0.0],
+            SIGMA_LOCAL,
+            CmaConfig::default(),
+        );
+        let run = state.run(&mut es, 3, &prefix, 2, Some(40), &mut |_| {});
+        let (genome, _) = run.best.expect("a best");
+        assert_eq!(genome.len(), 2);
+        assert_eq!(genome[0], prefix[0]);
+        assert!(state.evaluations <= 40, "{}", state.evaluations);
+        assert!(state.evaluations > 40 - es.lambda() as u64);
     }
 
     #[test]

@@ -26,6 +26,7 @@ mod memo;
 pub mod objective;
 mod polish;
 mod run;
+mod scout_cuts;
 
 pub use bsp::{Applied, apply_cuts};
 pub use config::{Method, SearchConfig};
@@ -33,5 +34,5 @@ pub use front::{Archive, Outcome, Progress, Solution, choose};
 pub use genome::{Cut, CutGenome, cut_genes, cut_plane, genome_from_genes};
 pub use memo::{MAX_CELL_BYTES, MIN_CELL_BYTES, MemoStats, default_cell_bytes};
 pub use objective::{Objective, ObjectiveConfig, Scored, ScoredPiece};
-pub use polish::{PolishConfig, polish};
+pub use polish::{POLISH_EVALUATIONS, PolishConfig, polish};
 pub use run::{refine, search};

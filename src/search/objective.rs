@@ -141,6 +141,11 @@ impl Objective {
         &self.mesh
     }
 
+    /// The box genes are decoded in.
+    pub fn frame(&self) -> &Aabb {
+        &self.frame
+    }
+
     /// The settings.
     pub fn config(&self) -> &ObjectiveConfig {
         &self.config

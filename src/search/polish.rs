@@ -6,11 +6,20 @@ use super::front::Archive;
 use super::genome::{CutGenome, genome_from_genes};
 use super::objective::{Objective, evaluate_all};
 
+/// Evaluations of the polishes after a search (the refined front's, the chosen
+/// solution's): 30 generations of one cut. At 30 generations of each genome's own
+/// population, the full fertility's two cuts took 301 evaluations on its 80 k copy
+/// (2 s) and its refined front's four points took 942.
+pub const POLISH_EVALUATIONS: usize = 240;
+
 /// How far and how long a polish searches.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct PolishConfig {
-    /// Generations at most.
+    /// Generations at most ...
     pub iterations: usize,
+    /// ... and evaluations at most: a genome of more cuts has a larger population, so
+    /// this takes fewer generations of it.
+    pub evaluations: usize,
     /// Initial step size, in gene units (genes are in [0, 1]).
     pub sigma: f64,
     /// A generation whose values span less than this (mm²) has converged.
@@ -21,6 +30,7 @@ impl Default for PolishConfig {
     fn default() -> Self {
         PolishConfig {
             iterations: 15,
+            evaluations: usize::MAX,
             sigma: 0.02,
             tol_fun_mm2: 1e-2,
         }
@@ -39,11 +49,12 @@ pub fn polish(
     if start.is_empty() {
         return 0;
     }
+    let lambda = CmaEs::new(start.concat(), config.sigma, CmaConfig::default()).lambda();
     let mut es = CmaEs::new(
         start.concat(),
         config.sigma,
         CmaConfig {
-            max_iterations: config.iterations,
+            max_iterations: config.iterations.min(config.evaluations / lambda),
             tol_fun: config.tol_fun_mm2,
             ..CmaConfig::default()
         },

@@ -8,7 +8,7 @@ use super::front::{Archive, Outcome, Progress};
 use super::genome::CutGenome;
 use super::nsga2::{CutVariation, Individual, Nsga2, Nsga2Config, random_genome};
 use super::objective::{Objective, evaluate_all};
-use super::polish::{PolishConfig, polish};
+use super::polish::{POLISH_EVALUATIONS, PolishConfig, polish};
 use super::rng::{self, tag};
 
 /// Runs the configured search on `objective`.
@@ -192,6 +192,7 @@ fn nsga2(
 /// generations at σ 0.02 left one cut at 84.5 mm² where 30 at σ 0.05 reach 81.7).
 const REFINE_POLISH: PolishConfig = PolishConfig {
     iterations: 30,
+    evaluations: POLISH_EVALUATIONS,
     sigma: 0.05,
     tol_fun_mm2: 1e-2,
 };
@@ -272,7 +273,10 @@ mod tests {
         let Some((coarse, fine)) = coarse_and_fine() else {
             return;
         };
+        // The fixed schedule runs CMA-ES even where the scouts found a clean print
+        // (the hybrid would stop there), so there are runs to weigh.
         let search_config = SearchConfig {
+            method: Method::Cmaes,
             max_cuts: 1,
             seed: 3,
             ..SearchConfig::default()

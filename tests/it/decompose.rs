@@ -182,11 +182,12 @@ fn the_same_seed_gives_the_same_record() {
         cleave()
             .env("RAYON_NUM_THREADS", threads)
             .arg("decompose")
-            // The default method, with one cut on a small search mesh to stay quick;
-            // simplifying, re-scoring and polishing on a finer copy included.
+            // The default method, with two cuts on a small search mesh to stay quick;
+            // the second cut's extension runs, simplifying, re-scoring and polishing
+            // on a finer copy included.
             .args([
                 "--max-cuts",
-                "1",
+                "2",
                 "--search-triangles",
                 "1000",
                 "--seed",
