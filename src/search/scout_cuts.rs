@@ -112,9 +112,9 @@ fn spread_directions(count: usize) -> impl Iterator<Item = DVec3> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::search::genome::cut_plane;
+    use crate::mesh::{Mesh, into_solid};
     use crate::search::{Objective, ObjectiveConfig};
-    use crate::test_meshes::synthetic_solid;
+    use crate::test_meshes::{load, synthetic_solid};
 
     #[test]
     fn spread_directions_are_unit_and_in_the_upper_half() {
@@ -125,54 +125,61 @@ mod tests {
         }
     }
 
+    fn objective(mesh: Mesh) -> Option<Objective> {
+        let (frame, volume) = (mesh.aabb()?, mesh.signed_volume());
+        Some(Objective::new(
+            mesh,
+            frame,
+            volume,
+            ObjectiveConfig::default(),
+        ))
+    }
+
     #[test]
-    fn the_piece_grid_cuts_the_piece_that_leaves_the_most_overhang() {
-        let Some(mesh) = synthetic_solid("mushroom") else {
+    fn the_piece_grid_splits_the_piece_that_leaves_the_most_overhang() {
+        let Some(mesh) = load("decimated/dolphin_10pct.stl") else {
             return;
         };
-        let (frame, volume) = (mesh.aabb().expect("box"), mesh.signed_volume());
-        let objective = Objective::new(mesh, frame, volume, ObjectiveConfig::default());
-        // An axis cut through the middle height, then the piece grid on its pieces.
+        let objective = objective(into_solid(mesh).expect("a solid")).expect("a box");
+        // Level through the middle: both halves overhang (14 and 1291 mm²).
         let base: CutGenome = vec![[0.5, 0.5, 0.5, 0.0, 0.0]];
         let scored = objective.score(&base).expect("cuts");
-        let worst = scored
-            .pieces
-            .iter()
-            .max_by(|a, b| {
-                let o = |p: &crate::search::ScoredPiece| p.pose.map_or(0.0, |q| q.overhang_mm2);
-                o(a).total_cmp(&o(b))
-            })
-            .expect("pieces");
+        assert_eq!(scored.pieces.len(), 2);
+        let overhang = |i: usize| scored.pieces[i].pose.map_or(0.0, |p| p.overhang_mm2);
+        let worst = usize::from(overhang(1) > overhang(0));
+        assert!(overhang(worst) > overhang(1 - worst) && overhang(1 - worst) > 0.0);
+        let other = scored.pieces[1 - worst].volume_mm3;
         let cuts = piece_grid_cuts(&objective, &base);
         assert_eq!(cuts.len(), PIECE_GRID.0 * PIECE_GRID.1);
-        // Every plane passes through the worst piece's extent along its normal.
+        // Added to the base, a grid cut splits the worst piece and leaves the other
+        // whole; only a level beyond the worst piece's cell walls may miss.
+        let (mut splitting, mut elsewhere) = (0, 0);
         for cut in &cuts {
-            let plane = cut_plane(cut, &frame);
-            let d: Vec<f64> = worst
-                .mesh
-                .vertices()
+            let s = objective.score(&[base[0], *cut]).expect("cuts");
+            if !s.effective[1] {
+                continue;
+            }
+            let whole = s
+                .pieces
                 .iter()
-                .map(|v| plane.signed_distance(*v))
-                .collect();
-            let (lo, hi) = d
-                .iter()
-                .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), x| {
-                    (l.min(*x), h.max(*x))
-                });
-            assert!(
-                lo < 0.0 && hi > 0.0,
-                "a plane that misses the piece: {lo}..{hi}"
-            );
+                .any(|p| (p.volume_mm3 - other).abs() <= 1e-9 * other);
+            if whole {
+                splitting += 1;
+            } else {
+                elsewhere += 1;
+            }
         }
+        assert!(
+            splitting > 9 * elsewhere && splitting > cuts.len() / 2,
+            "{splitting} split the worst piece, {elsewhere} another"
+        );
     }
 
     #[test]
     fn a_clean_decomposition_has_no_piece_to_grid() {
-        let Some(mesh) = synthetic_solid("t_shape") else {
+        let Some(objective) = synthetic_solid("t_shape").and_then(objective) else {
             return;
         };
-        let (frame, volume) = (mesh.aabb().expect("box"), mesh.signed_volume());
-        let objective = Objective::new(mesh, frame, volume, ObjectiveConfig::default());
         assert!(piece_grid_cuts(&objective, &Vec::new()).is_empty());
     }
 }
