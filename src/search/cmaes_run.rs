@@ -2,7 +2,7 @@
 //! paper has it, with fixed budgets (`--method cmaes`), or with budgets that follow
 //! the search's progress (`--method hybrid`, the default).
 
-use super::cmaes::{CmaConfig, CmaEs};
+use super::cmaes::{CmaConfig, CmaEs, default_lambda};
 use super::config::SearchConfig;
 use super::front::{Archive, Outcome, Progress};
 use super::genome::{Cut, CutGenome, across_seam, genome_from_genes};
@@ -145,7 +145,7 @@ pub(crate) fn cmaes(
         let mut extended = false;
         let (mut mean, mut sigma) = (random_genome(&mut start_rng), SIGMA_RANDOM);
         if improved {
-            let lambda = CmaEs::new(mean.concat(), sigma, CmaConfig::default()).lambda();
+            let lambda = default_lambda(5 * k);
             let per_lambda = if k == 1 {
                 SCOUTS_PER_LAMBDA_ONE_CUT
             } else {

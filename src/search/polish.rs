@@ -1,7 +1,7 @@
 //! A short local CMA-ES around one solution: settles cuts exactly onto the planes that
 //! remove the last overhang, which global search rarely hits.
 
-use super::cmaes::{CmaConfig, CmaEs};
+use super::cmaes::{CmaConfig, CmaEs, default_lambda};
 use super::front::Archive;
 use super::genome::{CutGenome, genome_from_genes};
 use super::objective::{Objective, evaluate_all};
@@ -49,7 +49,7 @@ pub fn polish(
     if start.is_empty() {
         return 0;
     }
-    let lambda = CmaEs::new(start.concat(), config.sigma, CmaConfig::default()).lambda();
+    let lambda = default_lambda(5 * start.len());
     let mut es = CmaEs::new(
         start.concat(),
         config.sigma,

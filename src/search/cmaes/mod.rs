@@ -73,6 +73,11 @@ pub struct CmaEs {
     penalty: BoundPenalty,
 }
 
+/// The default population size for `n` genes: 4 + ⌊3 ln n⌋ (n counted as at least 1).
+pub fn default_lambda(n: usize) -> usize {
+    4 + (3.0 * (n.max(1) as f64).ln()).floor() as usize
+}
+
 impl CmaEs {
     /// Starts at `mean` (non-finite entries become the box centre) with step size
     /// `sigma` (in gene units; a non-positive or non-finite one becomes 0.3 × box width).
@@ -102,10 +107,7 @@ impl CmaEs {
         };
         let n = mean.len();
         let nf = n.max(1) as f64;
-        let lambda = config
-            .lambda
-            .unwrap_or(4 + (3.0 * nf.ln()).floor() as usize)
-            .max(2);
+        let lambda = config.lambda.unwrap_or(default_lambda(n)).max(2);
         let mu = lambda / 2;
         let raw_w: Vec<f64> = (1..=mu)
             .map(|i| ((lambda as f64 + 1.0) / 2.0).ln() - (i as f64).ln())
