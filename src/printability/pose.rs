@@ -221,7 +221,7 @@ struct Candidate {
 }
 
 struct Search<'a> {
-    eval: &'a OverhangEvaluator,
+    eval: &'a OverhangEvaluator<'a>,
     hull: &'a HullFacets,
     com: DVec3,
     tie: f64,
