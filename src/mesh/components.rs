@@ -100,9 +100,23 @@ fn gather(mesh: &Mesh, face_label: &[u32], count: u32) -> Vec<Mesh> {
         faces.push(t);
         origins.push(mesh.origins()[fi]);
     }
+    // Each vertex belongs to one component: its mark goes to its number there.
+    let mut marks: Option<Vec<Vec<bool>>> = mesh.enclosed_vertices().map(|enclosed| {
+        let mut marks: Vec<Vec<bool>> = parts.iter().map(|p| vec![false; p.0.len()]).collect();
+        for (f, &l) in mesh.faces().iter().zip(face_label) {
+            for &v in f {
+                marks[l as usize][local[v as usize] as usize] = enclosed[v as usize];
+            }
+        }
+        marks
+    });
     parts
         .into_iter()
-        .map(|(v, f, o)| Mesh::from_parts_unchecked(v, f, o))
+        .enumerate()
+        .map(|(l, (v, f, o))| {
+            let enclosed = marks.as_mut().map(|m| std::mem::take(&mut m[l]));
+            Mesh::from_parts_unchecked(v, f, o).with_enclosed(enclosed)
+        })
         .collect()
 }
 

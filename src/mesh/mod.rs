@@ -6,6 +6,7 @@
 
 mod check;
 mod components;
+mod enclosed;
 mod engrave;
 mod obj;
 mod overlap;

@@ -4,6 +4,8 @@ use std::sync::OnceLock;
 
 use glam::{DMat3, DVec3};
 
+use super::enclosed::enclosed_vertices;
+
 /// Where a face of a mesh came from: the model's own surface, or the cap of a cut.
 ///
 /// Later stages use the cut id to find which pieces mate along which cut and to put
@@ -34,10 +36,14 @@ pub struct Mesh {
     /// the objective and the pose search in turn. Cleared by every change of geometry.
     /// (Boxed, so that a mesh stays small to move.)
     mass: OnceLock<Box<(f64, DVec3)>>,
+    /// Per vertex, whether it is enclosed by its neighbours and so a corner of no
+    /// piece's convex hull (see `enclosed.rs`); `None` when not worked out. Kept by a
+    /// split for the vertices it leaves untouched, dropped by every change of geometry.
+    enclosed: Option<Vec<bool>>,
 }
 
-/// Meshes are equal when their parts are; whether the volume was asked yet is no part
-/// of the mesh.
+/// Meshes are equal when their parts are; whether the volume was asked yet, or which
+/// vertices are enclosed, is no part of the mesh.
 impl PartialEq for Mesh {
     fn eq(&self, other: &Mesh) -> bool {
         self.vertices == other.vertices
@@ -106,6 +112,7 @@ impl Mesh {
             faces,
             origins,
             mass: OnceLock::new(),
+            enclosed: None,
         })
     }
 
@@ -126,7 +133,34 @@ impl Mesh {
             faces,
             origins,
             mass: OnceLock::new(),
+            enclosed: None,
         }
+    }
+
+    /// This mesh with its enclosed vertices marked (see [`Mesh::enclosed_vertices`]):
+    /// worth it for a mesh that will be cut many times, whose pieces' hulls then skip them.
+    pub fn with_enclosed_vertices(mut self) -> Mesh {
+        let diagonal = self.aabb().map_or(0.0, |b| b.diagonal());
+        self.enclosed = Some(enclosed_vertices(&self.vertices, &self.faces, diagonal));
+        self
+    }
+
+    /// Per vertex, whether it lies strictly inside the convex hull of its neighbours, so
+    /// that no piece keeping it whole has it as a hull corner; `None` when not worked out.
+    pub fn enclosed_vertices(&self) -> Option<&[bool]> {
+        self.enclosed.as_deref()
+    }
+
+    /// This mesh with the given marks of enclosed vertices (one per vertex), as a split
+    /// or a separation into components carries them over.
+    pub(crate) fn with_enclosed(mut self, enclosed: Option<Vec<bool>>) -> Mesh {
+        debug_assert!(
+            enclosed
+                .as_ref()
+                .is_none_or(|e| e.len() == self.vertices.len())
+        );
+        self.enclosed = enclosed;
+        self
     }
 
     /// Vertex positions.
@@ -246,6 +280,7 @@ impl Mesh {
     /// Reverses the winding of every face (turns an inside-out mesh right).
     pub fn flip_winding(&mut self) {
         self.mass = OnceLock::new();
+        self.enclosed = None;
         for f in &mut self.faces {
             f.swap(1, 2);
         }
@@ -256,6 +291,7 @@ impl Mesh {
     /// A proper rotation keeps the winding outward; callers must not pass reflections.
     pub fn transform(&mut self, rotation: DMat3, translation: DVec3) {
         self.mass = OnceLock::new();
+        self.enclosed = None;
         for v in &mut self.vertices {
             *v = rotation * *v + translation;
         }
@@ -271,6 +307,7 @@ impl Mesh {
     /// Moves every vertex by `offset`.
     pub fn translate(&mut self, offset: DVec3) {
         self.mass = OnceLock::new();
+        self.enclosed = None;
         for v in &mut self.vertices {
             *v += offset;
         }

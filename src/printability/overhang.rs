@@ -101,8 +101,9 @@ pub struct OverhangEvaluator<'m> {
     /// The mesh's faces and vertices.
     faces: &'m [[u32; 3]],
     mesh_vertices: &'m [DVec3],
-    /// The vertices used by at least one face (unused vertices are not part of the
-    /// solid): the mesh's own when it has no others.
+    /// The vertices that can touch the bed or be a corner of the hull: those a face
+    /// uses (unused vertices are not part of the solid), less those the mesh marks as
+    /// enclosed by their neighbours. The mesh's own when that is all of them.
     used: Cow<'m, [DVec3]>,
     /// Faces with an area.
     face_count: usize,
@@ -140,6 +141,13 @@ impl<'m> OverhangEvaluator<'m> {
                     [c.x / len, c.y / len, c.z / len, 0.5 * len]
                 })
                 .collect();
+            // A vertex enclosed by its neighbours can be no hull corner, and so never
+            // the lowest point either: neither the hull nor the floor needs it.
+            if let Some(enclosed) = mesh.enclosed_vertices() {
+                for (u, &e) in used.iter_mut().zip(enclosed) {
+                    *u &= !e;
+                }
+            }
             let used: Cow<'m, [DVec3]> = if used.iter().all(|&u| u) {
                 Cow::Borrowed(vertices)
             } else {
@@ -164,7 +172,8 @@ impl<'m> OverhangEvaluator<'m> {
         }
     }
 
-    /// The vertices used by the mesh's faces (those that can touch the bed).
+    /// The vertices that can touch the bed and be corners of the convex hull: those the
+    /// mesh's faces use, less any it marks as enclosed (see [`Mesh::enclosed_vertices`]).
     pub fn vertices(&self) -> &[DVec3] {
         &self.used
     }

@@ -633,3 +633,57 @@ fn a_piece_that_fits_no_way_reports_how_far_off_it_is() {
     // Without a limit nothing is oversize.
     assert_eq!(stable(&slab).oversize, 0.0);
 }
+
+/// Poses of every piece of `mesh` cut by the planes `cuts` in turn (a BSP of depth
+/// `cuts.len()`), each piece as the split leaves it.
+fn poses_of_pieces(mesh: &Mesh, cuts: &[crate::mesh::Plane]) -> Vec<Pose> {
+    use crate::mesh::{snap_tolerance, split_pieces};
+    let snap = snap_tolerance(mesh);
+    let mut cells = vec![mesh.clone()];
+    for (c, plane) in cuts.iter().enumerate() {
+        cells = cells
+            .iter()
+            .flat_map(|cell| {
+                let pieces = split_pieces(cell, plane, c as u32, snap).unwrap();
+                pieces.negative.into_iter().chain(pieces.positive)
+            })
+            .collect();
+    }
+    let opts = PoseOptions::default();
+    cells.iter().map(|p| best_pose(p, &opts).unwrap()).collect()
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(24))]
+
+    /// Leaving the vertices enclosed by their neighbours out of the hulls changes no
+    /// pose of any piece, through two levels of cuts: a mark the split kept wrongly
+    /// (a vertex whose neighbours the cut took) would drop a real hull corner.
+    #[test]
+    fn marking_enclosed_vertices_changes_no_pose(
+        genes in proptest::collection::vec(0.0..1.0f64, 6),
+    ) {
+        let Some(model) = crate::test_meshes::load("decimated/bunny_10pct.stl") else {
+            return Ok(());
+        };
+        let b = model.aabb().unwrap();
+        let plane = |g: &[f64]| {
+            let (theta, phi) = (g[0] * std::f64::consts::PI, g[1] * std::f64::consts::TAU);
+            let n = DVec3::new(theta.sin() * phi.cos(), theta.sin() * phi.sin(), theta.cos());
+            // Through the middle half of the box, so that both sides hold material.
+            let at = b.min + b.size() * (0.25 + 0.5 * g[2]);
+            crate::mesh::Plane::new(at, n).unwrap()
+        };
+        let cuts = [plane(&genes[..3]), plane(&genes[3..])];
+        let marked = model.clone().with_enclosed_vertices();
+        prop_assert!(marked.enclosed_vertices().unwrap().iter().any(|&e| e));
+        let plain = poses_of_pieces(&model, &cuts);
+        let lean = poses_of_pieces(&marked, &cuts);
+        prop_assert_eq!(plain.len(), lean.len());
+        for (p, q) in plain.iter().zip(&lean) {
+            prop_assert!((p.overhang_mm2 - q.overhang_mm2).abs() <= 1e-9, "{p:?} vs {q:?}");
+            prop_assert!(p.up.distance(q.up) <= 1e-9, "{p:?} vs {q:?}");
+            prop_assert_eq!(p.stable, q.stable);
+        }
+    }
+}

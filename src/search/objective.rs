@@ -109,6 +109,9 @@ impl Objective {
     /// piece volume is a fraction of `model_volume_mm3`. It memoises cells within
     /// [`default_cell_bytes`].
     pub fn new(mesh: Mesh, frame: Aabb, model_volume_mm3: f64, config: ObjectiveConfig) -> Self {
+        // Every evaluation cuts it and builds the hulls of the pieces: marked once, the
+        // vertices its neighbours enclose are left out of every one of them.
+        let mesh = mesh.with_enclosed_vertices();
         let snap = snap_tolerance(&mesh);
         let diagonal = mesh.aabb().map_or(0.0, |b| b.diagonal());
         let memo = Some(Arc::new(Memo::new(default_cell_bytes(&mesh))));

@@ -51,6 +51,9 @@ impl Plane {
 
 /// How a split came out.
 #[derive(Clone, Debug)]
+// `Both` is the answer to nearly every split and is taken apart at once: boxing its
+// meshes would add two allocations a split to save stack space nobody keeps.
+#[allow(clippy::large_enum_variant)]
 pub enum Split {
     /// The plane crosses the solid: the closed parts on each side.
     Both {
@@ -168,10 +171,32 @@ pub fn split(mesh: &Mesh, plane: &Plane, cut: u32, snap: f64) -> Result<Split, S
         }
     }));
     pool.extend_from_slice(&extra);
+    let enclosed = still_enclosed(mesh, &side, pool.len());
+    let enclosed = enclosed.as_deref();
     Ok(Split::Both {
-        negative: compact(&pool, &neg_faces),
-        positive: compact(&pool, &pos_faces),
+        negative: compact(&pool, enclosed, &neg_faces),
+        positive: compact(&pool, enclosed, &pos_faces),
     })
+}
+
+/// The marks of enclosed vertices (see `Mesh::enclosed_vertices`) that still hold after
+/// the split, per vertex of the pool of `pool_len` (originals, then split vertices): a
+/// vertex keeps its mark only when every face holding it lies strictly on one side,
+/// so that its neighbours stay and none moves onto the plane. Split vertices are new.
+fn still_enclosed(mesh: &Mesh, side: &[i8], pool_len: usize) -> Option<Vec<bool>> {
+    let marks = mesh.enclosed_vertices()?;
+    let mut keep = Vec::with_capacity(pool_len);
+    keep.extend_from_slice(marks);
+    for f in mesh.faces() {
+        let s = f.map(|v| side[v as usize]);
+        if s[0] == ON || s[0] != s[1] || s[1] != s[2] {
+            for &v in f {
+                keep[v as usize] = false;
+            }
+        }
+    }
+    keep.resize(pool_len, false);
+    Some(keep)
 }
 
 /// The pieces on each side of a cut: the connected components of each half.
@@ -368,7 +393,7 @@ impl Hasher for EdgeHasher {
 }
 
 /// Builds a mesh from faces in global ids, keeping only the vertices they use.
-fn compact(pool: &[DVec3], faces: &[([u32; 3], FaceOrigin)]) -> Mesh {
+fn compact(pool: &[DVec3], enclosed: Option<&[bool]>, faces: &[([u32; 3], FaceOrigin)]) -> Mesh {
     let mut map = vec![u32::MAX; pool.len()];
     // A closed half has about half as many vertices as faces.
     let mut vertices = Vec::with_capacity(faces.len() / 2 + 16);
@@ -391,7 +416,17 @@ fn compact(pool: &[DVec3], faces: &[([u32; 3], FaceOrigin)]) -> Mesh {
         })
         .collect();
     let origins: Vec<FaceOrigin> = faces.iter().map(|&(_, origin)| origin).collect();
-    Mesh::from_parts_unchecked(vertices, out, origins)
+    // The marks follow the vertices to their new numbers.
+    let enclosed = enclosed.map(|marks| {
+        let mut moved = vec![false; vertices.len()];
+        for (old, &new) in map.iter().enumerate() {
+            if new != u32::MAX {
+                moved[new as usize] = marks[old];
+            }
+        }
+        moved
+    });
+    Mesh::from_parts_unchecked(vertices, out, origins).with_enclosed(enclosed)
 }
 
 #[cfg(test)]
