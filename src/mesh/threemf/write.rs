@@ -25,8 +25,11 @@ pub struct Placed<'a> {
 /// Writes a 3MF package holding `objects`, each its own object and build item.
 pub fn write_3mf<W: Write + Seek>(w: W, objects: &[Placed<'_>]) -> io::Result<()> {
     let mut zip = ZipWriter::new(w);
+    // The fastest level: the full bunny's package (70 k triangles) took 0.33 s longer
+    // at the default level, a twentieth of the whole job, for a file a sixth smaller.
     let deflated = SimpleFileOptions::default()
         .compression_method(zip::CompressionMethod::Deflated)
+        .compression_level(Some(1))
         .unix_permissions(0o644);
     zip.start_file("[Content_Types].xml", deflated)
         .map_err(io::Error::other)?;
