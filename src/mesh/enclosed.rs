@@ -13,6 +13,7 @@
 //! change of the geometry drops the marks.
 
 use glam::DVec3;
+use rayon::prelude::*;
 
 /// How far (relative to the bounding-box diagonal) neighbours must lie on each side of
 /// every plane through the vertex and two of its neighbours: ten times the joggle of
@@ -49,9 +50,10 @@ pub(crate) fn enclosed_vertices(
         }
     }
     let margin = MARGIN_REL * diagonal;
-    let mut w: Vec<DVec3> = Vec::new();
+    // About 1 µs a vertex: worth both cores on a full model (35 k vertices).
     (0..n)
-        .map(|v| {
+        .into_par_iter()
+        .map_init(Vec::new, |w: &mut Vec<DVec3>, v| {
             let p = vertices[v];
             w.clear();
             w.extend(
@@ -59,7 +61,7 @@ pub(crate) fn enclosed_vertices(
                     .iter()
                     .map(|&u| vertices[u as usize] - p),
             );
-            surrounded(&w, margin)
+            surrounded(w, margin)
         })
         .collect()
 }
