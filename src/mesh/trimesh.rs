@@ -141,7 +141,9 @@ impl Mesh {
     /// worth it for a mesh that will be cut many times, whose pieces' hulls then skip them.
     pub fn with_enclosed_vertices(mut self) -> Mesh {
         let diagonal = self.aabb().map_or(0.0, |b| b.diagonal());
-        self.enclosed = Some(enclosed_vertices(&self.vertices, &self.faces, diagonal));
+        let marks = enclosed_vertices(&self.vertices, &self.faces, diagonal);
+        // None marked (a convex mesh): nothing for the splits to carry.
+        self.enclosed = marks.iter().any(|&e| e).then_some(marks);
         self
     }
 
