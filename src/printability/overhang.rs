@@ -4,8 +4,6 @@
 //! `n · up < -cos(θc)` (strictly), unless it rests on the bed: all three of its vertices
 //! within `bed_tolerance_mm` of the mesh's lowest vertex along `up`.
 
-use std::borrow::Cow;
-
 use glam::DVec3;
 
 use crate::mesh::Mesh;
@@ -82,110 +80,217 @@ pub fn overhanging_faces(mesh: &Mesh, up: DVec3, opts: &OverhangOptions) -> Vec<
         .collect()
 }
 
-/// Per-mesh precomputation that answers overhang queries for many directions quickly:
-/// each face's unit normal and area, in one pass, in face order.
+/// Per-mesh precomputation that answers overhang queries for many directions quickly.
 ///
-/// A query is one streaming pass over them; only faces whose normal passes the
-/// critical-angle test look at their corner heights (the bed test).
+/// (A single pass in face order without bins was tried: 4× cheaper to build, and the
+/// pose search asks about seven directions a piece on average; but a nearly round
+/// piece has thousands of stable facets, each a query, and the synthetic sphere took
+/// 4.6–5.3 s instead of 3.9–4.0.)
 ///
-/// Why no more than that: the pose search asks about seven directions per piece on
-/// average (its stable facets), so building this is most of the cost. Binning the
-/// faces by normal (a cube map of cones, so that a query could skip whole bins) made
-/// a query 2.6× faster on the full bunny but took 50 ns a face to build, against
-/// 11 ns now: more than seven queries gained.
+/// Faces are sorted into bins by normal direction (a cube map), each bin with the cone
+/// that holds its normals. A query skips every bin whose cone lies wholly outside the
+/// critical cone around straight down and drops the per-face normal test for bins
+/// wholly inside it; only faces that pass look at their corner heights (the bed test).
+/// One pass, no allocation; the answer is exactly that of the face-by-face rule.
 #[derive(Clone, Debug)]
-pub struct OverhangEvaluator<'m> {
-    /// `[nx, ny, nz, area]` per face of the mesh; a zero-area face has a zero normal,
-    /// which no test passes.
+pub struct OverhangEvaluator {
+    /// `[nx, ny, nz, area]` per kept face, grouped by bin: one stream for the hot loop.
     normal_area: Vec<[f64; 4]>,
-    /// The mesh's faces and vertices.
-    faces: &'m [[u32; 3]],
-    mesh_vertices: &'m [DVec3],
-    /// The vertices that can touch the bed or be a corner of the hull: those a face
-    /// uses (unused vertices are not part of the solid), less those the mesh marks as
-    /// enclosed by their neighbours. The mesh's own when that is all of them.
-    used: Cow<'m, [DVec3]>,
-    /// Faces with an area.
-    face_count: usize,
+    /// Corners of each kept face, indices into `vertices`.
+    faces: Vec<[u32; 3]>,
+    /// The vertices used by at least one face (unused vertices are not part of the solid).
+    vertices: Vec<DVec3>,
+    /// The vertices that can be corners of the convex hull: `vertices` less those the
+    /// mesh marks as enclosed by their neighbours (see [`Mesh::enclosed_vertices`]), in
+    /// the same order; empty when the mesh marks none.
+    hull_points: Vec<DVec3>,
+    bins: Vec<Bin>,
     cos_critical: f64,
     bed_tolerance: f64,
 }
 
-thread_local! {
-    /// Per vertex of the mesh: whether a face uses it (reused between calls).
-    static USED: std::cell::RefCell<Vec<bool>> = const { std::cell::RefCell::new(Vec::new()) };
+/// Working memory of [`OverhangEvaluator::new`], kept per thread between calls.
+#[derive(Default)]
+struct Scratch {
+    /// Per face of the mesh: its bin (or `SKIP`), normal and area, renumbered corners.
+    per_face: Vec<(u32, [f64; 4], [u32; 3])>,
+    /// The faces in bin order.
+    order: Vec<u32>,
+    /// Mesh vertex → index into `vertices`.
+    remap: Vec<u32>,
 }
 
-impl<'m> OverhangEvaluator<'m> {
-    /// Precomputes normals and areas of `mesh` for the rule in `opts`.
-    pub fn new(mesh: &'m Mesh, opts: &OverhangOptions) -> Self {
-        let vertices = mesh.vertices();
-        let mut face_count = 0;
-        let (normal_area, used) = USED.with(|cell| {
-            let used = &mut *cell.borrow_mut();
-            used.clear();
-            used.resize(vertices.len(), false);
-            let normal_area: Vec<[f64; 4]> = (0..mesh.face_count())
-                .map(|f| {
-                    let c = mesh.face_cross(f);
-                    let len2 = c.length_squared();
-                    // A zero-area face has no normal and adds no area: it can never count.
-                    if !(len2 > 0.0 && len2.is_finite()) {
-                        return [0.0; 4];
+thread_local! {
+    static SCRATCH: std::cell::RefCell<Scratch> = std::cell::RefCell::new(Scratch::default());
+}
+
+/// A run of faces whose normals lie within angle `a` of `axis`.
+#[derive(Clone, Copy, Debug)]
+struct Bin {
+    axis: DVec3,
+    cos_a: f64,
+    sin_a: f64,
+    start: u32,
+    end: u32,
+}
+
+/// Cone tests decide a whole bin only with this much room in the cosine (≈ 1e-9 rad),
+/// far above the rounding of the few products involved; anything closer is decided
+/// face by face, so binning never changes an answer.
+const CONE_MARGIN: f64 = 1e-9;
+
+impl OverhangEvaluator {
+    /// Precomputes normals, areas and normal bins of `mesh` for the rule in `opts`.
+    pub fn new(mesh: &Mesh, opts: &OverhangOptions) -> Self {
+        let faces_in = mesh.faces();
+        // About 32 faces per bin: few enough bins that testing them is cheap, small
+        // enough cones that most bins are decided whole.
+        let k = ((faces_in.len() as f64 / (6.0 * 32.0)).sqrt().round() as u32).clamp(1, 16);
+        let half = 0.5 * k as f64;
+        // Cube-map cell of a normal: the face of the cube its major axis points to,
+        // then a k × k grid on that face.
+        let bin_of = |[x, y, z]: [f64; 3]| {
+            let (ax, ay, az) = (x.abs(), y.abs(), z.abs());
+            let (side, major, u, v) = if ax >= ay && ax >= az {
+                (u32::from(x < 0.0), ax, y, z)
+            } else if ay >= az {
+                (2 + u32::from(y < 0.0), ay, z, x)
+            } else {
+                (4 + u32::from(z < 0.0), az, x, y)
+            };
+            let scale = half / major;
+            // u·scale + half lies in [0, k]; `as` saturates, `min` folds the k edge in.
+            let cell = |c: f64| ((c * scale + half) as u32).min(k - 1);
+            (side * k + cell(u)) * k + cell(v)
+        };
+        const SKIP: u32 = u32::MAX;
+        let k = k as usize;
+        let mut count = vec![0u32; 6 * k * k + 1];
+        let mut vertices = Vec::with_capacity(mesh.vertices().len());
+        let enclosed = mesh.enclosed_vertices();
+        let mut hull_points = Vec::new();
+        // One pass over the faces into per-thread scratch (bin, normal and area, corners
+        // renumbered in face order), then a scatter into bin order: the cross product is
+        // computed once, and the scratch, reused, costs no page faults.
+        let (normal_area, faces) = SCRATCH.with(|cell| {
+            let scratch = &mut *cell.borrow_mut();
+            let (per_face, order, remap) = (
+                &mut scratch.per_face,
+                &mut scratch.order,
+                &mut scratch.remap,
+            );
+            per_face.clear();
+            remap.clear();
+            remap.resize(mesh.vertices().len(), u32::MAX);
+            for (f, &tri) in faces_in.iter().enumerate() {
+                let c = mesh.face_cross(f);
+                let len2 = c.length_squared();
+                // A zero-area face has no normal and adds no area: it can never count.
+                if !(len2 > 0.0 && len2.is_finite()) {
+                    per_face.push((SKIP, [0.0; 4], [0; 3]));
+                    continue;
+                }
+                // The cell depends only on ratios of the components: the raw cross
+                // product will do.
+                let b = bin_of(c.to_array());
+                count[b as usize + 1] += 1;
+                let len = len2.sqrt();
+                // A loop, not `map(…)`: rustc left that closure a call per corner.
+                let mut t = tri;
+                for i in &mut t {
+                    let r = &mut remap[*i as usize];
+                    if *r == u32::MAX {
+                        *r = vertices.len() as u32;
+                        let p = mesh.vertices()[*i as usize];
+                        vertices.push(p);
+                        if enclosed.is_some_and(|e| !e[*i as usize]) {
+                            hull_points.push(p);
+                        }
                     }
-                    face_count += 1;
-                    for &i in &mesh.faces()[f] {
-                        used[i as usize] = true;
-                    }
-                    let len = len2.sqrt();
-                    [c.x / len, c.y / len, c.z / len, 0.5 * len]
-                })
-                .collect();
-            // A vertex enclosed by its neighbours can be no hull corner, and so never
-            // the lowest point either: neither the hull nor the floor needs it.
-            if let Some(enclosed) = mesh.enclosed_vertices() {
-                for (u, &e) in used.iter_mut().zip(enclosed) {
-                    *u &= !e;
+                    *i = *r;
+                }
+                per_face.push((b, [c.x / len, c.y / len, c.z / len, 0.5 * len], t));
+            }
+            for b in 1..count.len() {
+                count[b] += count[b - 1];
+            }
+            let kept = count[6 * k * k] as usize;
+            let mut slot = count.clone();
+            order.clear();
+            order.resize(kept, 0);
+            for (f, &(b, _, _)) in per_face.iter().enumerate() {
+                if b != SKIP {
+                    order[slot[b as usize] as usize] = f as u32;
+                    slot[b as usize] += 1;
                 }
             }
-            let used: Cow<'m, [DVec3]> = if used.iter().all(|&u| u) {
-                Cow::Borrowed(vertices)
-            } else {
-                Cow::Owned(
-                    vertices
-                        .iter()
-                        .zip(used.iter())
-                        .filter_map(|(v, &u)| u.then_some(*v))
-                        .collect(),
-                )
-            };
-            (normal_area, used)
+            let normal_area: Vec<[f64; 4]> =
+                order.iter().map(|&f| per_face[f as usize].1).collect();
+            let faces: Vec<[u32; 3]> = order.iter().map(|&f| per_face[f as usize].2).collect();
+            (normal_area, faces)
         });
+
+        let mut bins = Vec::new();
+        for b in 0..6 * k * k {
+            let (start, end) = (count[b], count[b + 1]);
+            if start == end {
+                continue;
+            }
+            let run = &normal_area[start as usize..end as usize];
+            let sum: DVec3 = run.iter().map(|n| DVec3::new(n[0], n[1], n[2])).sum();
+            let axis = sum.normalize_or(DVec3::new(run[0][0], run[0][1], run[0][2]));
+            // Widen the cone a little so that rounding cannot leave a normal outside it.
+            let cos_a = run
+                .iter()
+                .map(|n| axis.dot(DVec3::new(n[0], n[1], n[2])))
+                .fold(1.0, f64::min)
+                - 1e-12;
+            let cos_a = cos_a.clamp(-1.0, 1.0);
+            bins.push(Bin {
+                axis,
+                cos_a,
+                sin_a: (1.0 - cos_a * cos_a).max(0.0).sqrt(),
+                start,
+                end,
+            });
+        }
+
+        let theta = opts.critical_angle_deg.to_radians();
         OverhangEvaluator {
             normal_area,
-            faces: mesh.faces(),
-            mesh_vertices: vertices,
-            used,
-            face_count,
-            cos_critical: opts.critical_angle_deg.to_radians().cos(),
+            faces,
+            hull_points,
+            vertices,
+            bins,
+            cos_critical: theta.cos(),
             bed_tolerance: opts.bed_tolerance_mm,
         }
     }
 
-    /// The vertices that can touch the bed and be corners of the convex hull: those the
-    /// mesh's faces use, less any it marks as enclosed (see [`Mesh::enclosed_vertices`]).
+    /// The vertices used by the mesh's faces (those that can touch the bed).
     pub fn vertices(&self) -> &[DVec3] {
-        &self.used
+        &self.vertices
+    }
+
+    /// The vertices that can be corners of the mesh's convex hull: [`Self::vertices`]
+    /// less any the mesh marks as enclosed by their neighbours, which no hull has as a
+    /// corner (see [`Mesh::enclosed_vertices`]).
+    pub fn hull_points(&self) -> &[DVec3] {
+        if self.hull_points.is_empty() {
+            &self.vertices
+        } else {
+            &self.hull_points
+        }
     }
 
     /// Number of faces taken into account (the non-degenerate ones).
     pub fn face_count(&self) -> usize {
-        self.face_count
+        self.faces.len()
     }
 
     /// Height of the lowest used vertex along `up` (unit), or 0 for a mesh without faces.
     pub fn floor(&self, up: DVec3) -> f64 {
-        lowest(&self.used, up)
+        lowest(&self.vertices, up)
     }
 
     /// Overhang area for build direction `up`; a zero `up` counts nothing.
@@ -211,28 +316,37 @@ impl<'m> OverhangEvaluator<'m> {
     pub fn evaluate_bounded(&self, up: DVec3, floor: f64, bound: f64) -> Option<Overhang> {
         let limit = -self.cos_critical;
         let top_of_bed = floor + self.bed_tolerance;
+        let cos_c = self.cos_critical;
         let mut overhang = 0.0;
         let mut bed = 0.0;
-        // Eight faces at a time: the normal test as a branch-free mask, then the few
-        // faces that pass (one in seven for a random surface), so the common chunk of
-        // upward faces costs one predictable branch.
-        const CHUNK: usize = 8;
-        for (chunk, faces) in self.normal_area.chunks(CHUNK).zip(self.faces.chunks(CHUNK)) {
-            let mut mask = 0u32;
-            for (j, na) in chunk.iter().enumerate() {
-                let down = na[0] * up.x + na[1] * up.y + na[2] * up.z < limit;
-                mask |= u32::from(down) << j;
+        for bin in &self.bins {
+            // β = angle between the bin axis and straight down; the bin's normals lie
+            // within [β − a, β + a] of straight down.
+            let cos_b = (-bin.axis.dot(up)).clamp(-1.0, 1.0);
+            let sin_b = (1.0 - cos_b * cos_b).max(0.0).sqrt();
+            // Wholly outside the critical cone: β − a > θc.
+            if cos_b < bin.cos_a && cos_b * bin.cos_a + sin_b * bin.sin_a < cos_c - CONE_MARGIN {
+                continue;
             }
-            while mask != 0 {
-                let j = mask.trailing_zeros() as usize;
-                mask &= mask - 1;
-                let h = |i: u32| self.mesh_vertices[i as usize].dot(up);
-                let [a, b, c] = faces[j];
+            // Wholly inside: β + a < θc (β and a both below 90°, so β + a < 180°).
+            let inside = cos_b > 0.0
+                && bin.cos_a > 0.0
+                && cos_b * bin.cos_a - sin_b * bin.sin_a > cos_c + CONE_MARGIN;
+            let range = bin.start as usize..bin.end as usize;
+            for (na, face) in self.normal_area[range.clone()]
+                .iter()
+                .zip(&self.faces[range])
+            {
+                if !inside && na[0] * up.x + na[1] * up.y + na[2] * up.z >= limit {
+                    continue;
+                }
+                let h = |i: u32| self.vertices[i as usize].dot(up);
+                let [a, b, c] = *face;
                 let on_bed = h(a) <= top_of_bed && h(b) <= top_of_bed && h(c) <= top_of_bed;
                 if on_bed {
-                    bed += chunk[j][3];
+                    bed += na[3];
                 } else {
-                    overhang += chunk[j][3];
+                    overhang += na[3];
                     if overhang > bound {
                         return None;
                     }
@@ -246,14 +360,13 @@ impl<'m> OverhangEvaluator<'m> {
     }
 }
 
-impl OverhangEvaluator<'_> {
+impl OverhangEvaluator {
     /// How far (in cosine) unit `up` is from changing any face's overhang status: the
-    /// smallest `|n · up + cos θc|` over the faces with an area.
+    /// smallest `|n · up + cos θc|` over the faces.
     pub(crate) fn clearance(&self, up: DVec3) -> f64 {
         let c = self.cos_critical;
         self.normal_area
             .iter()
-            .filter(|n| n[3] > 0.0)
             .map(|n| (n[0] * up.x + n[1] * up.y + n[2] * up.z + c).abs())
             .fold(f64::INFINITY, f64::min)
     }

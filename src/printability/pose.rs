@@ -134,7 +134,7 @@ pub fn best_pose(mesh: &Mesh, opts: &PoseOptions) -> Result<Pose, PoseError> {
     if eval.face_count() == 0 {
         return Err(PoseError::Empty);
     }
-    let hull = hull_facets(eval.vertices())?;
+    let hull = hull_facets(eval.hull_points())?;
     let com = centre_of_mass(mesh, hull.diagonal);
     let search = Search {
         eval: &eval,
@@ -221,7 +221,7 @@ struct Candidate {
 }
 
 struct Search<'a> {
-    eval: &'a OverhangEvaluator<'a>,
+    eval: &'a OverhangEvaluator,
     hull: &'a HullFacets,
     com: DVec3,
     tie: f64,

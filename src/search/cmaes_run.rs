@@ -29,11 +29,6 @@ const BUDGET_PER_K: u64 = 1200;
 const BUDGET_MORE_CUTS: u64 = 2150;
 /// ... of which the scouts and extension runs (the new cut alone) may use this many.
 const BUDGET_EXTEND: u64 = 1650;
-/// Hybrid, past the minimum cut counts: what one more cut count may use, and of it
-/// the scouts and extension runs. By then the choice has settled on every model
-/// measured (none chose more than two cuts), and a long tail of counts that each
-/// gained a little took fertility_10pct (seed 3) to six cuts and 10.3 s.
-const BUDGET_PAST_MIN_CUTS: (u64, u64) = (1200, 900);
 /// Hybrid: extension runs start from up to this many distinct new cuts of the scouts ...
 const EXTEND_BASINS: usize = 20;
 /// ... and each takes at most this many generations.
@@ -87,16 +82,6 @@ fn gains(before: f64, after: f64) -> bool {
         return after < before;
     }
     before - after >= (GAIN_SHARE * before.abs()).max(GAIN_MM2)
-}
-
-/// Hybrid: the evaluations cut count `k` (two or more) may use, and of them the
-/// scouts and extension runs.
-fn more_cuts_budget(k: usize) -> (u64, u64) {
-    if k <= MIN_CUT_COUNTS {
-        (BUDGET_MORE_CUTS, BUDGET_EXTEND)
-    } else {
-        BUDGET_PAST_MIN_CUTS
-    }
 }
 
 /// Hybrid: whether the search ends after `k` cuts, given whether they `gained` and the
@@ -246,7 +231,7 @@ pub(crate) fn cmaes(
                         ..CmaConfig::default()
                     },
                 );
-                let cap = spent_before + more_cuts_budget(k).1;
+                let cap = spent_before + BUDGET_EXTEND;
                 if state.evaluations + (es.lambda() * EXTEND_GENERATIONS) as u64 > cap {
                     break;
                 }
@@ -272,7 +257,7 @@ pub(crate) fn cmaes(
         }
         let budget = match k {
             1 => BUDGET_ONE_CUT,
-            _ if adaptive => more_cuts_budget(k).0,
+            _ if adaptive => BUDGET_MORE_CUTS,
             _ => BUDGET_PER_K,
         };
         let mut lambda = None;
