@@ -237,12 +237,10 @@ fn a_model_larger_than_the_printer_comes_out_in_pieces_that_fit() {
             "piece of {s} does not fit"
         );
     }
-    // The connectors' holes and the engraved numbers take a little of the volume
-    // (1.1 % on this course, under 1 % on an earlier one, by how many cuts and pins),
-    // never more: a piece lost or a cap left open would take far more.
+    // The connectors' holes take a little of the volume, never more.
     let total: f64 = d.pieces.iter().map(|p| p.volume_mm3).sum();
     let share = 1.0 - total / scaled.signed_volume();
-    assert!((0.0..0.02).contains(&share), "{share}");
+    assert!((0.0..0.01).contains(&share), "{share}");
     assert!(!d.connectors.connectors.is_empty());
 }
 
