@@ -37,8 +37,9 @@ pub struct Mesh {
     /// (Boxed, so that a mesh stays small to move.)
     mass: OnceLock<Box<(f64, DVec3)>>,
     /// Per vertex, whether it is enclosed by its neighbours and so a corner of no
-    /// piece's convex hull (see `enclosed.rs`); `None` when not worked out. Kept by a
-    /// split for the vertices it leaves untouched, dropped by every change of geometry.
+    /// piece's convex hull (see `enclosed.rs`); `None` when not worked out or when no
+    /// vertex is. Kept by a split for the vertices it leaves untouched, dropped by every
+    /// change of geometry.
     enclosed: Option<Vec<bool>>,
 }
 
@@ -148,7 +149,8 @@ impl Mesh {
     }
 
     /// Per vertex, whether it lies strictly inside the convex hull of its neighbours, so
-    /// that no piece keeping it whole has it as a hull corner; `None` when not worked out.
+    /// that no piece keeping it whole has it as a hull corner; `None` when not worked
+    /// out, or when none is.
     pub fn enclosed_vertices(&self) -> Option<&[bool]> {
         self.enclosed.as_deref()
     }
