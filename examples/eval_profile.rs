@@ -5,6 +5,8 @@
 //! `eval_profile poses MODEL N`: prints, for every piece of the first N genomes and for
 //! the model itself, the best stable pose (up vector and overhang, full precision), so
 //! two builds can be compared line by line.
+//! `eval_profile build MODEL N`: on the model's lower half (cut at its centre), the
+//! time of building the overhang evaluator and of one query.
 use cleave::mesh::read_stl;
 use cleave::printability::{PoseOptions, best_pose};
 use cleave::search::nsga2::random_genome;
@@ -69,6 +71,35 @@ fn main() {
                     Err(e) => println!("{i} broken {e}"),
                 }
             }
+        }
+        "build" => {
+            use cleave::mesh::{Plane, Split, snap_tolerance, split};
+            use cleave::printability::{OverhangEvaluator, OverhangOptions};
+            let mid = Plane::new(frame.center(), glam::DVec3::Z).expect("plane");
+            let Ok(Split::Both { negative, .. }) = split(&mesh, &mid, 0, snap_tolerance(&mesh))
+            else {
+                panic!("the centre plane does not split the model")
+            };
+            let half = negative.with_enclosed_vertices();
+            let opts = OverhangOptions::default();
+            let time = |what: &str, f: &mut dyn FnMut(usize)| {
+                let start = std::time::Instant::now();
+                for i in 0..n as usize {
+                    f(i);
+                }
+                let each = start.elapsed().as_secs_f64() / n as f64;
+                println!("{what}: {:.2} µs", each * 1e6);
+            };
+            println!("{} faces", half.face_count());
+            time("build", &mut |_| {
+                std::hint::black_box(OverhangEvaluator::new(&half, &opts));
+            });
+            let eval = OverhangEvaluator::new(&half, &opts);
+            time("query", &mut |i| {
+                let (a, z) = (i as f64 * 2.4, 1.0 - 2.0 * ((i % 64) as f64 + 0.5) / 64.0);
+                let r = (1.0 - z * z).sqrt();
+                std::hint::black_box(eval.area(glam::DVec3::new(r * a.cos(), r * a.sin(), z)));
+            });
         }
         _ => panic!("unknown mode {mode}"),
     }

@@ -112,10 +112,8 @@ pub struct OverhangEvaluator {
 /// Working memory of [`OverhangEvaluator::new`], kept per thread between calls.
 #[derive(Default)]
 struct Scratch {
-    /// Per face of the mesh: its bin (or `SKIP`), normal and area, renumbered corners.
+    /// Per kept face: its bin, cross product and that vector's length, renumbered corners.
     per_face: Vec<(u32, [f64; 4], [u32; 3])>,
-    /// The faces in bin order.
-    order: Vec<u32>,
     /// Mesh vertex → index into `vertices`.
     remap: Vec<u32>,
 }
@@ -163,22 +161,19 @@ impl OverhangEvaluator {
             let cell = |c: f64| ((c * scale + half) as u32).min(k - 1);
             (side * k + cell(u)) * k + cell(v)
         };
-        const SKIP: u32 = u32::MAX;
         let k = k as usize;
         let mut count = vec![0u32; 6 * k * k + 1];
         let mut vertices = Vec::with_capacity(mesh.vertices().len());
         let enclosed = mesh.enclosed_vertices();
         let mut hull_points = Vec::new();
-        // One pass over the faces into per-thread scratch (bin, normal and area, corners
-        // renumbered in face order), then a scatter into bin order: the cross product is
-        // computed once, and the scratch, reused, costs no page faults.
+        // One pass over the faces into per-thread scratch (bin, cross product and its
+        // length, corners renumbered in face order), then a scatter into bin order that
+        // normalises: in one loop the division waited on the square root, the longest
+        // chain of the build, and the scatter reads each face once where a list of
+        // indices made it read them twice.
         let (normal_area, faces) = SCRATCH.with(|cell| {
             let scratch = &mut *cell.borrow_mut();
-            let (per_face, order, remap) = (
-                &mut scratch.per_face,
-                &mut scratch.order,
-                &mut scratch.remap,
-            );
+            let (per_face, remap) = (&mut scratch.per_face, &mut scratch.remap);
             per_face.clear();
             remap.clear();
             remap.resize(mesh.vertices().len(), u32::MAX);
@@ -187,14 +182,12 @@ impl OverhangEvaluator {
                 let len2 = c.length_squared();
                 // A zero-area face has no normal and adds no area: it can never count.
                 if !(len2 > 0.0 && len2.is_finite()) {
-                    per_face.push((SKIP, [0.0; 4], [0; 3]));
                     continue;
                 }
                 // The cell depends only on ratios of the components: the raw cross
                 // product will do.
                 let b = bin_of(c.to_array());
                 count[b as usize + 1] += 1;
-                let len = len2.sqrt();
                 // A loop, not `map(…)`: rustc left that closure a call per corner.
                 let mut t = tri;
                 for i in &mut t {
@@ -209,24 +202,22 @@ impl OverhangEvaluator {
                     }
                     *i = *r;
                 }
-                per_face.push((b, [c.x / len, c.y / len, c.z / len, 0.5 * len], t));
+                per_face.push((b, [c.x, c.y, c.z, len2.sqrt()], t));
             }
             for b in 1..count.len() {
                 count[b] += count[b - 1];
             }
-            let kept = count[6 * k * k] as usize;
+            let kept = per_face.len();
             let mut slot = count.clone();
-            order.clear();
-            order.resize(kept, 0);
-            for (f, &(b, _, _)) in per_face.iter().enumerate() {
-                if b != SKIP {
-                    order[slot[b as usize] as usize] = f as u32;
-                    slot[b as usize] += 1;
-                }
+            let mut normal_area = vec![[0.0; 4]; kept];
+            let mut faces = vec![[0u32; 3]; kept];
+            // Faces keep their mesh order within a bin: the order the areas are added.
+            for &(b, [x, y, z, len], t) in per_face.iter() {
+                let s = slot[b as usize] as usize;
+                slot[b as usize] += 1;
+                normal_area[s] = [x / len, y / len, z / len, 0.5 * len];
+                faces[s] = t;
             }
-            let normal_area: Vec<[f64; 4]> =
-                order.iter().map(|&f| per_face[f as usize].1).collect();
-            let faces: Vec<[u32; 3]> = order.iter().map(|&f| per_face[f as usize].2).collect();
             (normal_area, faces)
         });
 
