@@ -38,6 +38,15 @@ const SIGMA_LOCAL: f64 = 0.05;
 /// The single cut gets a larger budget: its evaluations are the cheapest (two
 /// pieces) and every later k starts from it.
 const BUDGET_ONE_CUT: u64 = 4000;
+/// Hybrid: the same, less what stalled restarts no longer waste (below). Measured
+/// over seeds 1–3 of the twelve models: 7–12 % fewer evaluations, every result
+/// within its bound.
+const BUDGET_ONE_CUT_HYBRID: u64 = 3000;
+/// Hybrid, one cut: a restart that has gained nothing for this many generations ends.
+/// Traced over the decimated models' seeds 1–3, restarts ran up to 150 generations
+/// with their last gain as early as the fourth, and the longest wait before a gain
+/// that decided a result was 41 generations.
+const STALL_GENERATIONS_ONE_CUT: usize = 45;
 /// Random genomes tried before the first run of each cut count (improved mode), as a
 /// multiple of λ: the best of them, or the best of k − 1 cuts plus one, is the start.
 const SCOUTS_PER_LAMBDA: usize = 3;
@@ -60,7 +69,8 @@ pub(crate) enum Schedule {
     /// Seeded starts and IPOP restarts within a fixed budget per k; every k is tried.
     Fixed,
     /// As `Fixed`, but restarts stop once they gain nothing (two in a row for one cut),
-    /// and no k is tried after a k past the third that gained nothing.
+    /// a one-cut restart ends once it stalls, the one-cut budget is smaller, and no k
+    /// is tried after a k past the third that gained nothing.
     Adaptive,
 }
 
@@ -236,7 +246,11 @@ pub(crate) fn cmaes(
                     break;
                 }
                 let seed = rng::sub_seed(run_seed, EXTENSION_SEEDS + i as u64);
-                let run = state.run(&mut es, seed, &base, k, Some(cap), progress);
+                let until = Until {
+                    cap: Some(cap),
+                    stall: None,
+                };
+                let run = state.run(&mut es, seed, &base, k, until, progress);
                 k_cutting = run.cutting.into_iter().fold(k_cutting, keep_best);
                 best = run.best.clone().into_iter().fold(best, keep_best);
                 run_bests.extend(run.best.map(|(g, _)| g));
@@ -256,6 +270,7 @@ pub(crate) fn cmaes(
             }
         }
         let budget = match k {
+            1 if adaptive => BUDGET_ONE_CUT_HYBRID,
             1 => BUDGET_ONE_CUT,
             _ if adaptive => BUDGET_MORE_CUTS,
             _ => BUDGET_PER_K,
@@ -283,8 +298,11 @@ pub(crate) fn cmaes(
             // The budget of a k is a cap, not a hope: an IPOP restart's doubled
             // population may take 150 generations, and once ran the full bunny's five
             // cuts 3.4 times over their budget for nothing.
-            let cap = improved.then_some(spent_before + budget);
-            let run = state.run(&mut es, seed, &[], k, cap, progress);
+            let until = Until {
+                cap: improved.then_some(spent_before + budget),
+                stall: (adaptive && k == 1).then_some(STALL_GENERATIONS_ONE_CUT),
+            };
+            let run = state.run(&mut es, seed, &[], k, until, progress);
             k_cutting = run.cutting.into_iter().fold(k_cutting, keep_best);
             best = run.best.clone().into_iter().fold(best, keep_best);
             run_bests.extend(run.best.map(|(g, _)| g));
@@ -431,6 +449,15 @@ struct State<'a> {
     planned: usize,
 }
 
+/// When a run ends, besides converging or reaching its generations.
+#[derive(Clone, Copy, Debug, Default)]
+struct Until {
+    /// Before its next generation would take the evaluations past this count.
+    cap: Option<u64>,
+    /// After this many generations without a gain (see [`gains`]).
+    stall: Option<usize>,
+}
+
 /// What one CMA-ES run found.
 #[derive(Default)]
 struct Run {
@@ -441,20 +468,21 @@ struct Run {
 }
 
 impl State<'_> {
-    /// Runs `es` until it stops, or until its next generation would take the
-    /// evaluations past `cap`. Each candidate's cuts follow `prefix`, cuts the run
-    /// holds fixed; `k` is the length of the genomes.
+    /// Runs `es` until it stops, or as `until` says. Each candidate's cuts follow
+    /// `prefix`, cuts the run holds fixed; `k` is the length of the genomes.
     fn run(
         &mut self,
         es: &mut CmaEs,
         seed: u64,
         prefix: &[Cut],
         k: usize,
-        cap: Option<u64>,
+        until: Until,
         progress: &mut dyn FnMut(Progress),
     ) -> Run {
         let mut run = Run::default();
+        let (mut generation, mut last_gain, mut gained_to) = (0, 0, f64::INFINITY);
         loop {
+            generation += 1;
             let candidates = es.ask(seed);
             let genomes: Vec<CutGenome> = candidates
                 .iter()
@@ -472,7 +500,17 @@ impl State<'_> {
             if es.tell(&candidates, &values).is_some() {
                 return run;
             }
-            if cap.is_some_and(|cap| self.evaluations + es.lambda() as u64 > cap) {
+            if until
+                .cap
+                .is_some_and(|cap| self.evaluations + es.lambda() as u64 > cap)
+            {
+                return run;
+            }
+            let now = run.best.as_ref().map_or(f64::INFINITY, |b| b.1);
+            if gains(gained_to, now) {
+                (last_gain, gained_to) = (generation, now);
+            }
+            if until.stall.is_some_and(|w| generation - last_gain >= w) {
                 return run;
             }
         }
@@ -620,12 +658,47 @@ mod tests {
             SIGMA_LOCAL,
             CmaConfig::default(),
         );
-        let run = state.run(&mut es, 3, &prefix, 2, Some(40), &mut |_| {});
+        let until = Until {
+            cap: Some(40),
+            stall: None,
+        };
+        let run = state.run(&mut es, 3, &prefix, 2, until, &mut |_| {});
         let (genome, _) = run.best.expect("a best");
         assert_eq!(genome.len(), 2);
         assert_eq!(genome[0], prefix[0]);
         assert!(state.evaluations <= 40, "{}", state.evaluations);
         assert!(state.evaluations > 40 - es.lambda() as u64);
+    }
+
+    #[test]
+    fn a_run_that_gains_nothing_ends_after_its_stall_generations() {
+        let Some(obj) = objective("mushroom") else {
+            return;
+        };
+        let mut state = State {
+            objective: &obj,
+            archive: Archive::default(),
+            evaluations: 0,
+            iterations: 0,
+            planned: 1,
+        };
+        // A plane through a corner of the box, tilted away from the model: every
+        // candidate near it cuts nothing, so only the first generation gains. A span
+        // of values that never converges leaves the stall to end the run.
+        let mut es = CmaEs::new(
+            vec![0.0, 0.0, 0.0, 0.7, 0.25],
+            1e-3,
+            CmaConfig {
+                tol_fun: -1.0,
+                ..CmaConfig::default()
+            },
+        );
+        let until = Until {
+            cap: None,
+            stall: Some(3),
+        };
+        state.run(&mut es, 3, &[], 1, until, &mut |_| {});
+        assert_eq!(state.iterations, 4);
     }
 
     #[test]
