@@ -450,7 +450,7 @@ struct State<'a> {
 }
 
 /// When a run ends, besides converging or reaching its generations.
-#[derive(Clone, Copy, Debug, Default)]
+#[derive(Clone, Copy, Debug)]
 struct Until {
     /// Before its next generation would take the evaluations past this count.
     cap: Option<u64>,
@@ -640,19 +640,24 @@ mod tests {
         assert_eq!(extension_starts(&counted, &base), vec![cut(0.1), cut(0.6)]);
     }
 
+    /// A search state on `objective` that has evaluated nothing yet.
+    fn fresh_state(objective: &Objective) -> State<'_> {
+        State {
+            objective,
+            archive: Archive::default(),
+            evaluations: 0,
+            iterations: 0,
+            planned: 1,
+        }
+    }
+
     #[test]
     fn a_run_holds_its_prefix_fixed_and_stops_at_its_cap() {
         let Some(obj) = objective("mushroom") else {
             return;
         };
         let prefix = vec![[0.5, 0.5, 0.9, 0.0, 0.0]];
-        let mut state = State {
-            objective: &obj,
-            archive: Archive::default(),
-            evaluations: 0,
-            iterations: 0,
-            planned: 1,
-        };
+        let mut state = fresh_state(&obj);
         let mut es = CmaEs::new(
             vec![0.5, 0.5, 0.4, 0.0, 0.0],
             SIGMA_LOCAL,
@@ -675,13 +680,7 @@ mod tests {
         let Some(obj) = objective("mushroom") else {
             return;
         };
-        let mut state = State {
-            objective: &obj,
-            archive: Archive::default(),
-            evaluations: 0,
-            iterations: 0,
-            planned: 1,
-        };
+        let mut state = fresh_state(&obj);
         // A plane through a corner of the box, tilted away from the model: every
         // candidate near it cuts nothing, so only the first generation gains. A span
         // of values that never converges leaves the stall to end the run.
