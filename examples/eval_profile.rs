@@ -7,6 +7,10 @@
 //! two builds can be compared line by line.
 //! `eval_profile build MODEL N`: on the model's lower half (cut at its centre), the
 //! time of building the overhang evaluator and of one query.
+//! `eval_profile polish MODEL N GENES`: N polishes of the chosen solution's kind
+//! (30 generations, σ 0.02) from the comma-separated GENES, timed.
+//! `eval_profile near MODEL N GENES`: scores N genomes a polish's step (σ 0.02) around
+//! the comma-separated GENES, as the chosen solution's polish does, and times them.
 use cleave::mesh::read_stl;
 use cleave::printability::{PoseOptions, best_pose};
 use cleave::search::nsga2::random_genome;
@@ -100,6 +104,98 @@ fn main() {
                 let r = (1.0 - z * z).sqrt();
                 std::hint::black_box(eval.area(glam::DVec3::new(r * a.cos(), r * a.sin(), z)));
             });
+        }
+        "polish" => {
+            let genes: Vec<f64> = args
+                .next()
+                .expect("genes")
+                .split(',')
+                .map(|g| g.parse().expect("gene"))
+                .collect();
+            let start_genome = cleave::search::genome_from_genes(&genes);
+            let obj = obj.with_memo(None);
+            let config = cleave::search::PolishConfig {
+                iterations: 30,
+                evaluations: cleave::search::POLISH_EVALUATIONS,
+                sigma: 0.02,
+                tol_fun_mm2: 1e-2,
+            };
+            let start = std::time::Instant::now();
+            let mut spent = 0;
+            let mut archive = cleave::search::Archive::default();
+            for i in 0..n {
+                spent += cleave::search::polish(&obj, &start_genome, i, &config, &mut archive);
+            }
+            let s = start.elapsed().as_secs_f64();
+            println!(
+                "{:.3} s a polish, {spent} evaluations, {:.3} ms each, best {:?}",
+                s / n as f64,
+                1e3 * s / spent as f64,
+                archive.best_overhang()
+            );
+        }
+        "near" => {
+            let genes: Vec<f64> = args
+                .next()
+                .expect("genes")
+                .split(',')
+                .map(|g| g.parse().expect("gene"))
+                .collect();
+            let mut stream = rng::stream(7, 1, 0);
+            let near: Vec<_> = (0..n)
+                .map(|_| {
+                    let moved: Vec<f64> = genes
+                        .iter()
+                        .map(|g| (g + 0.02 * rng::normal(&mut stream)).clamp(0.0, 1.0))
+                        .collect();
+                    cleave::search::genome_from_genes(&moved)
+                })
+                .collect();
+            let start = std::time::Instant::now();
+            let sum: f64 = near.iter().map(|g| obj.evaluate(g).overhang_mm2).sum();
+            let each = start.elapsed().as_secs_f64() / n as f64;
+            println!("{:.3} ms each, sum {sum}", each * 1e3);
+        }
+        "band" => {
+            let genes: Vec<f64> = args
+                .next()
+                .expect("genes")
+                .split(',')
+                .map(|g| g.parse().expect("gene"))
+                .collect();
+            let mut stream = rng::stream(7, 1, 0);
+            for sigma in [0.02, 0.01, 0.005, 0.0025] {
+                let mut band = 0usize;
+                for _ in 0..n {
+                    let planes: Vec<_> = (0..8)
+                        .map(|_| {
+                            let moved: Vec<f64> = genes
+                                .iter()
+                                .map(|g| (g + sigma * rng::normal(&mut stream)).clamp(0.0, 1.0))
+                                .collect();
+                            cleave::search::cut_plane(
+                                &cleave::search::genome_from_genes(&moved)[0],
+                                &frame,
+                            )
+                        })
+                        .collect();
+                    band += (0..mesh.face_count())
+                        .filter(|&f| {
+                            let t = mesh.triangle(f);
+                            let s: Vec<bool> = planes
+                                .iter()
+                                .flat_map(|p| t.iter().map(move |v| p.signed_distance(*v) < 0.0))
+                                .collect();
+                            s.iter().any(|&x| x != s[0])
+                        })
+                        .count();
+                }
+                println!(
+                    "sigma {sigma}: band {:.1} % of {} faces",
+                    100.0 * band as f64 / (n as f64 * mesh.face_count() as f64),
+                    mesh.face_count()
+                );
+            }
         }
         _ => panic!("unknown mode {mode}"),
     }

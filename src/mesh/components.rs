@@ -120,6 +120,28 @@ fn gather(mesh: &Mesh, face_label: &[u32], count: u32) -> Vec<Mesh> {
         .collect()
 }
 
+/// Disjoint sets of the numbers below a bound, joined one pair at a time: for telling
+/// whether parts known apart make one connected solid.
+pub(crate) struct Sets(Vec<u32>);
+
+impl Sets {
+    /// `n` sets of one number each.
+    pub(crate) fn new(n: usize) -> Sets {
+        Sets((0..n as u32).collect())
+    }
+
+    /// Joins the sets of `a` and `b`.
+    pub(crate) fn join(&mut self, a: u32, b: u32) {
+        let (ra, rb) = (find(&mut self.0, a), find(&mut self.0, b));
+        link(&mut self.0, ra, rb);
+    }
+
+    /// The set of `a`, named by its smallest number.
+    pub(crate) fn root(&mut self, a: u32) -> u32 {
+        find(&mut self.0, a)
+    }
+}
+
 fn find(parent: &mut [u32], mut x: u32) -> u32 {
     while parent[x as usize] != x {
         let p = parent[x as usize];

@@ -124,6 +124,15 @@ pub(crate) fn hull_facets(points: &[DVec3]) -> Result<HullFacets, PoseError> {
     merge_facets(joggled_hull(points)?)
 }
 
+/// The corners of the convex hull of `points`: fewer points with the same hull (all of
+/// them when the hull cannot be built, as for flat input).
+pub(crate) fn hull_corners(points: &[DVec3]) -> Vec<DVec3> {
+    match points.len() >= 4 {
+        true => joggled_hull(points).map_or_else(|_| points.to_vec(), |(corners, ..)| corners),
+        false => points.to_vec(),
+    }
+}
+
 /// The facets of a triangulated hull (see [`Hull`]).
 fn merge_facets((vertices, tris, adj): Hull) -> Result<HullFacets, PoseError> {
     let (lo, hi) = vertices

@@ -363,6 +363,65 @@ impl OverhangEvaluator {
     }
 }
 
+/// The overhang questions the pose search asks of a solid: answered by one
+/// [`OverhangEvaluator`], or by [`Parts`] of a solid whose faces are split among several.
+pub(crate) trait OverhangQuery {
+    /// Faces taken into account.
+    fn face_count(&self) -> usize;
+    /// As [`OverhangEvaluator::evaluate_bounded`].
+    fn evaluate_bounded(&self, up: DVec3, floor: f64, bound: f64) -> Option<Overhang>;
+    /// As [`OverhangEvaluator::clearance`].
+    fn clearance(&self, up: DVec3) -> f64;
+
+    /// As [`OverhangEvaluator::evaluate_with_floor`].
+    fn evaluate_with_floor(&self, up: DVec3, floor: f64) -> Overhang {
+        self.evaluate_bounded(up, floor, f64::INFINITY)
+            .unwrap_or_default()
+    }
+}
+
+impl OverhangQuery for OverhangEvaluator {
+    fn face_count(&self) -> usize {
+        OverhangEvaluator::face_count(self)
+    }
+
+    fn evaluate_bounded(&self, up: DVec3, floor: f64, bound: f64) -> Option<Overhang> {
+        OverhangEvaluator::evaluate_bounded(self, up, floor, bound)
+    }
+
+    fn clearance(&self, up: DVec3) -> f64 {
+        OverhangEvaluator::clearance(self, up)
+    }
+}
+
+/// A solid whose faces are split among several evaluators (each face in exactly one):
+/// its overhang is the sum of theirs, added part by part, so it agrees with one
+/// evaluator of all the faces up to rounding, not bit for bit.
+pub(crate) struct Parts<'a>(pub &'a [&'a OverhangEvaluator]);
+
+impl OverhangQuery for Parts<'_> {
+    fn face_count(&self) -> usize {
+        self.0.iter().map(|e| e.face_count()).sum()
+    }
+
+    fn evaluate_bounded(&self, up: DVec3, floor: f64, bound: f64) -> Option<Overhang> {
+        let mut sum = Overhang::default();
+        for part in self.0 {
+            let o = part.evaluate_bounded(up, floor, bound - sum.overhang_mm2)?;
+            sum.overhang_mm2 += o.overhang_mm2;
+            sum.bed_mm2 += o.bed_mm2;
+        }
+        Some(sum)
+    }
+
+    fn clearance(&self, up: DVec3) -> f64 {
+        self.0
+            .iter()
+            .map(|e| e.clearance(up))
+            .fold(f64::INFINITY, f64::min)
+    }
+}
+
 /// Lowest height of `points` along `up`, or 0 when there are none.
 pub(crate) fn lowest(points: &[DVec3], up: DVec3) -> f64 {
     // Four independent minima: no loop-carried dependency on one register.

@@ -22,7 +22,7 @@ use glam::{DMat3, DQuat, DVec2, DVec3};
 use super::error::PoseError;
 use super::fit::{Fit, fit, yaw_rotation};
 use super::hull::{HullFacets, hull_facets, planar_hull_contains};
-use super::overhang::{Overhang, OverhangEvaluator, OverhangOptions, lowest};
+use super::overhang::{Overhang, OverhangEvaluator, OverhangOptions, OverhangQuery, lowest};
 use crate::mesh::Mesh;
 
 /// The centre of mass must project this far (relative to the diagonal) inside the
@@ -136,18 +136,38 @@ pub fn best_pose(mesh: &Mesh, opts: &PoseOptions) -> Result<Pose, PoseError> {
     }
     let hull = hull_facets(eval.hull_points())?;
     let com = centre_of_mass(mesh, hull.diagonal);
+    Ok(search(&eval, &hull, com, opts))
+}
+
+/// [`best_pose`] of a solid known by parts: the overhang of its faces, points whose
+/// hull is its hull, and its centre of mass, which must be that of a solid (not of a
+/// flat or open surface, for which [`best_pose`] falls back to the surface's centre).
+pub(crate) fn best_pose_of(
+    overhang: &impl OverhangQuery,
+    hull_points: &[DVec3],
+    centre_of_mass: DVec3,
+    opts: &PoseOptions,
+) -> Result<Pose, PoseError> {
+    if overhang.face_count() == 0 {
+        return Err(PoseError::Empty);
+    }
+    let hull = hull_facets(hull_points)?;
+    Ok(search(overhang, &hull, centre_of_mass, opts))
+}
+
+fn search<E: OverhangQuery>(eval: &E, hull: &HullFacets, com: DVec3, opts: &PoseOptions) -> Pose {
     let search = Search {
-        eval: &eval,
-        hull: &hull,
+        eval,
+        hull,
         com,
         tie: opts.tie_tolerance_mm2.max(0.0),
         bed_tolerance: opts.overhang.bed_tolerance_mm,
         build: opts.build_volume,
     };
-    Ok(match opts.mode {
+    match opts.mode {
         PoseMode::Stable => search.stable(),
         PoseMode::Unconstrained => search.unconstrained(),
-    })
+    }
 }
 
 /// Rotation and translation (`p ↦ rotation · p + translation`) that put `mesh` in
@@ -220,8 +240,8 @@ struct Candidate {
     fit: Option<Fit>,
 }
 
-struct Search<'a> {
-    eval: &'a OverhangEvaluator,
+struct Search<'a, E> {
+    eval: &'a E,
     hull: &'a HullFacets,
     com: DVec3,
     tie: f64,
@@ -229,7 +249,7 @@ struct Search<'a> {
     build: Option<DVec3>,
 }
 
-impl Search<'_> {
+impl<E: OverhangQuery> Search<'_, E> {
     fn stable(&self) -> Pose {
         let hull = self.hull;
         let margin = STABILITY_MARGIN_REL * hull.diagonal;

@@ -23,6 +23,7 @@ mod config;
 pub mod front;
 pub mod genome;
 mod memo;
+mod near;
 pub mod objective;
 mod polish;
 mod run;

@@ -154,6 +154,11 @@ impl Objective {
         &self.config
     }
 
+    /// The distance under which a vertex counts as on a cutting plane.
+    pub(super) fn snap(&self) -> f64 {
+        self.snap
+    }
+
     /// The score of `genome` (hot path: used thousands of times per search); a genome
     /// whose cuts cannot be applied scores as broken, worse than any other shortfall.
     pub fn evaluate(&self, genome: &[Cut]) -> Fitness {
@@ -255,7 +260,7 @@ impl Objective {
 
     /// The score of pieces (volume, pose), summed in their order: both ways of
     /// evaluating add the same numbers in the same order, so they agree bit for bit.
-    fn fitness<'a>(
+    pub(super) fn fitness<'a>(
         &self,
         pieces: impl Iterator<Item = (f64, Option<&'a Pose>, f64)>,
         effective: &[bool],

@@ -4,7 +4,8 @@
 use super::cmaes::{CmaConfig, CmaEs, default_lambda};
 use super::front::Archive;
 use super::genome::{CutGenome, genome_from_genes};
-use super::objective::{Objective, evaluate_all};
+use super::near::{evaluate_near, rescored};
+use super::objective::Objective;
 
 /// Evaluations of the polishes after a search (the refined front's, the chosen
 /// solution's): 30 generations of one cut. At 30 generations of each genome's own
@@ -60,17 +61,27 @@ pub fn polish(
         },
     );
     let mut spent = 0;
+    // The generations are scored through their band (`near.rs`), whose figures agree
+    // with a fresh evaluation only up to rounding: what the polish found best is
+    // scored afresh before `archive` sees it.
+    let mut found = Archive::default();
     loop {
         let candidates = es.ask(seed);
         let genomes: Vec<CutGenome> = candidates.iter().map(|x| genome_from_genes(x)).collect();
-        let scores = evaluate_all(objective, &genomes);
+        let scores = evaluate_near(objective, &genomes);
         spent += scores.len() as u64;
         for (g, f) in genomes.iter().zip(&scores) {
-            archive.offer(g, *f);
+            found.offer(g, *f);
         }
         let values: Vec<f64> = scores.iter().map(|f| f.penalised()).collect();
         if es.tell(&candidates, &values).is_some() {
-            return spent;
+            break;
         }
     }
+    let bests = found.front();
+    spent += bests.len() as u64;
+    for s in rescored(objective, bests) {
+        archive.offer(&s.genome, s.fitness);
+    }
+    spent
 }

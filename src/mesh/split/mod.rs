@@ -98,6 +98,45 @@ const POS: i8 = 1;
 /// they had, so caps of earlier cuts stay recognisable. `snap` is the distance under
 /// which a vertex counts as lying on the plane (see [`snap_tolerance`]).
 pub fn split(mesh: &Mesh, plane: &Plane, cut: u32, snap: f64) -> Result<Split, SplitError> {
+    split_with(mesh, plane, cut, snap, None)
+}
+
+/// One half of a split, with the index in the input mesh of each of its vertices
+/// (`u32::MAX` for a vertex the cut made).
+pub(crate) type TrackedHalf = (Mesh, Vec<u32>);
+
+/// The negative and positive halves of [`split`], tracked; `None` when the plane
+/// misses the solid (touching it at most).
+pub(crate) fn split_tracked(
+    mesh: &Mesh,
+    plane: &Plane,
+    cut: u32,
+    snap: f64,
+) -> Result<Option<[TrackedHalf; 2]>, SplitError> {
+    let mut sources = [Vec::new(), Vec::new()];
+    let Split::Both { negative, positive } =
+        split_with(mesh, plane, cut, snap, Some(&mut sources))?
+    else {
+        return Ok(None);
+    };
+    let original = mesh.vertices().len() as u32;
+    for s in &mut sources {
+        for v in s.iter_mut().filter(|v| **v >= original) {
+            *v = u32::MAX;
+        }
+    }
+    let [neg_sources, pos_sources] = sources;
+    Ok(Some([(negative, neg_sources), (positive, pos_sources)]))
+}
+
+/// [`split`], with each half's vertex sources (pool ids) written to `sources` when asked.
+fn split_with(
+    mesh: &Mesh,
+    plane: &Plane,
+    cut: u32,
+    snap: f64,
+    sources: Option<&mut [Vec<u32>; 2]>,
+) -> Result<Split, SplitError> {
     // 1. Classify and snap.
     let n = plane.normal;
     let verts = mesh.vertices();
@@ -173,9 +212,13 @@ pub fn split(mesh: &Mesh, plane: &Plane, cut: u32, snap: f64) -> Result<Split, S
     pool.extend_from_slice(&extra);
     let enclosed = still_enclosed(mesh, &side, pool.len());
     let enclosed = enclosed.as_deref();
+    let (neg_sources, pos_sources) = match sources {
+        Some([n, p]) => (Some(n), Some(p)),
+        None => (None, None),
+    };
     Ok(Split::Both {
-        negative: compact(&pool, enclosed, &neg_faces),
-        positive: compact(&pool, enclosed, &pos_faces),
+        negative: compact(&pool, enclosed, &neg_faces, neg_sources),
+        positive: compact(&pool, enclosed, &pos_faces, pos_sources),
     })
 }
 
@@ -392,8 +435,14 @@ impl Hasher for EdgeHasher {
     }
 }
 
-/// Builds a mesh from faces in global ids, keeping only the vertices they use.
-fn compact(pool: &[DVec3], enclosed: Option<&[bool]>, faces: &[([u32; 3], FaceOrigin)]) -> Mesh {
+/// Builds a mesh from faces in global ids, keeping only the vertices they use; the
+/// global id of each kept vertex goes to `sources` when asked.
+fn compact(
+    pool: &[DVec3],
+    enclosed: Option<&[bool]>,
+    faces: &[([u32; 3], FaceOrigin)],
+    sources: Option<&mut Vec<u32>>,
+) -> Mesh {
     let mut map = vec![u32::MAX; pool.len()];
     // A closed half has about half as many vertices as faces.
     let mut vertices = Vec::with_capacity(faces.len() / 2 + 16);
@@ -416,6 +465,15 @@ fn compact(pool: &[DVec3], enclosed: Option<&[bool]>, faces: &[([u32; 3], FaceOr
         })
         .collect();
     let origins: Vec<FaceOrigin> = faces.iter().map(|&(_, origin)| origin).collect();
+    if let Some(sources) = sources {
+        sources.clear();
+        sources.resize(vertices.len(), u32::MAX);
+        for (old, &new) in map.iter().enumerate() {
+            if new != u32::MAX {
+                sources[new as usize] = old as u32;
+            }
+        }
+    }
     // The marks follow the vertices to their new numbers.
     let enclosed = enclosed.map(|marks| {
         let mut moved = vec![false; vertices.len()];
