@@ -11,6 +11,8 @@
 //! (30 generations, σ 0.02) from the comma-separated GENES, timed.
 //! `eval_profile near MODEL N GENES`: scores N genomes a polish's step (σ 0.02) around
 //! the comma-separated GENES, as the chosen solution's polish does, and times them.
+//! `eval_profile band MODEL N GENES`: the share of the faces that N batches of eight
+//! planes around GENES cross, at each of a polish's step sizes (the band `near.rs` cuts).
 use cleave::mesh::read_stl;
 use cleave::printability::{PoseOptions, best_pose};
 use cleave::search::nsga2::random_genome;
@@ -18,7 +20,9 @@ use cleave::search::{Objective, ObjectiveConfig, rng};
 
 fn main() {
     let mut args = std::env::args().skip(1);
-    let mode = args.next().expect("mode: loop | poses");
+    let mode = args
+        .next()
+        .expect("mode: loop | poses | build | polish | near | band");
     let path = args.next().expect("model");
     let n: u64 = args.next().map_or(200, |s| s.parse().expect("count"));
     let mesh = read_stl(std::path::Path::new(&path)).expect("read").mesh;

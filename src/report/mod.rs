@@ -119,37 +119,23 @@ pub fn write_files(
     d: &Decomposition,
     config: &DecomposeConfig,
 ) -> Result<(), ReportError> {
-    let pieces = dir.join("pieces");
-    std::fs::create_dir_all(&pieces).map_err(io(&pieces))?;
-    for (i, p) in d.pieces.iter().enumerate() {
-        let path = dir.join(piece_file(model, i));
-        write_stl(&path, &p.placed).map_err(io(&path))?;
-    }
-    if !d.connectors.pins.is_empty() {
-        let folder = dir.join(PINS_DIR);
-        std::fs::create_dir_all(&folder).map_err(io(&folder))?;
-        for pin in &d.connectors.pins {
-            let path = dir.join(pin_file(pin));
-            write_stl(&path, &pin.mesh()).map_err(io(&path))?;
-        }
-    }
-    let path = dir.join(project_file(model));
-    // Without a printer's volume, the bed of a common printer lays the plates out.
-    let bed = config
-        .objective
-        .pose
-        .build_volume
-        .map_or([250.0, 210.0], |v| [v.x, v.y]);
-    write_project(&path, model, d, bed, crate::slicer::DEFAULT_PLATE_GAP_MM).map_err(io(&path))?;
-    let pictures = render_pictures(
-        d,
-        &PictureOptions {
-            size: PICTURE_SIZE,
-            overhang: config.objective.pose.overhang,
-            bed: config.objective.pose.build_volume,
+    // The pictures take longest and use every core only while there are pieces left
+    // to draw: the files are written meanwhile.
+    let (written, pictures) = rayon::join(
+        || write_pieces(dir, model, d, config),
+        || {
+            render_pictures(
+                d,
+                &PictureOptions {
+                    size: PICTURE_SIZE,
+                    overhang: config.objective.pose.overhang,
+                    bed: config.objective.pose.build_volume,
+                },
+            )
         },
-    )
-    .map_err(ReportError::Picture)?;
+    );
+    written?;
+    let pictures = pictures.map_err(ReportError::Picture)?;
     let folder = dir.join("pictures");
     std::fs::create_dir_all(&folder).map_err(io(&folder))?;
     let named = [
@@ -171,6 +157,37 @@ pub fn write_files(
     let path = dir.join("assembly.html");
     std::fs::write(&path, assembly_html(&record)).map_err(io(&path))?;
     Ok(())
+}
+
+/// Writes the piece and pin STLs and the 3MF project of `d` into `dir`.
+fn write_pieces(
+    dir: &Path,
+    model: &str,
+    d: &Decomposition,
+    config: &DecomposeConfig,
+) -> Result<(), ReportError> {
+    let pieces = dir.join("pieces");
+    std::fs::create_dir_all(&pieces).map_err(io(&pieces))?;
+    for (i, p) in d.pieces.iter().enumerate() {
+        let path = dir.join(piece_file(model, i));
+        write_stl(&path, &p.placed).map_err(io(&path))?;
+    }
+    if !d.connectors.pins.is_empty() {
+        let folder = dir.join(PINS_DIR);
+        std::fs::create_dir_all(&folder).map_err(io(&folder))?;
+        for pin in &d.connectors.pins {
+            let path = dir.join(pin_file(pin));
+            write_stl(&path, &pin.mesh()).map_err(io(&path))?;
+        }
+    }
+    let path = dir.join(project_file(model));
+    // Without a printer's volume, the bed of a common printer lays the plates out.
+    let bed = config
+        .objective
+        .pose
+        .build_volume
+        .map_or([250.0, 210.0], |v| [v.x, v.y]);
+    write_project(&path, model, d, bed, crate::slicer::DEFAULT_PLATE_GAP_MM).map_err(io(&path))
 }
 
 /// Records in the result in `dir` how slicing it went, and draws the sheet again from
