@@ -15,12 +15,6 @@ use crate::mesh::{FaceOrigin, Mesh};
 /// Marks an empty slot of the edge table.
 const NONE: u32 = u32::MAX;
 
-thread_local! {
-    /// Per mesh vertex, the last edge leaving it (or [`NONE`]): kept empty between
-    /// calls, so only the vertices a call touches are ever written.
-    static HEADS: std::cell::RefCell<Vec<u32>> = const { std::cell::RefCell::new(Vec::new()) };
-}
-
 /// Centroids tried per island, of its largest triangles: a cap is triangulated without
 /// inner points, so a roomy island's largest triangles span its middle.
 const CANDIDATES: usize = 12;
@@ -57,42 +51,46 @@ pub fn joint_shortfall(mesh: &Mesh, radius: f64) -> f64 {
 
 /// The shortfall of the islands one cut's cap faces form.
 fn cut_shortfall(mesh: &Mesh, faces: &[usize], radius: f64) -> f64 {
-    // Directed edges with their face (by position in `faces`), chained per start
-    // vertex: a twin is found among the few edges leaving the other end, with no sort
-    // (sorting them was most of this test's cost).
+    // Directed edges with their face (by position in `faces`), in a hash table keyed
+    // by the edge (open addressing, linear probing): the twin of `a → b` is `b → a`.
+    // Chains per start vertex cost quadratic time at the fans the cap triangulation
+    // makes, and sorting the edges cost more still.
     let mut edges: Vec<(u32, u32, u32)> = Vec::with_capacity(3 * faces.len());
     for (k, &f) in faces.iter().enumerate() {
         let [a, b, c] = mesh.faces()[f];
         edges.extend([(a, b, k as u32), (b, c, k as u32), (c, a, k as u32)]);
     }
-    let twins: Vec<Option<u32>> = HEADS.with(|cell| {
-        let heads = &mut *cell.borrow_mut();
-        if heads.len() < mesh.vertices().len() {
-            heads.resize(mesh.vertices().len(), NONE);
+    let bits = (2 * edges.len())
+        .next_power_of_two()
+        .trailing_zeros()
+        .max(1);
+    let mask = (1usize << bits) - 1;
+    let key = |a: u32, b: u32| (u64::from(a) << 32) | u64::from(b);
+    let slot = |k: u64| (k.wrapping_mul(0x9e37_79b9_7f4a_7c15) >> (64 - bits)) as usize;
+    let mut table: Vec<(u64, u32)> = vec![(u64::MAX, NONE); 1 << bits];
+    for &(a, b, k) in &edges {
+        let e = key(a, b);
+        let mut s = slot(e);
+        // A repeated edge keeps the last face that has it.
+        while table[s].0 != u64::MAX && table[s].0 != e {
+            s = (s + 1) & mask;
         }
-        let mut next = vec![NONE; edges.len()];
-        for (e, &(a, _, _)) in edges.iter().enumerate() {
-            next[e] = heads[a as usize];
-            heads[a as usize] = e as u32;
-        }
-        let twin = |a: u32, b: u32| {
-            let mut e = heads[b as usize];
-            while e != NONE {
-                let (_, to, k) = edges[e as usize];
-                if to == a {
-                    return Some(k);
+        table[s] = (e, k);
+    }
+    let twins: Vec<Option<u32>> = edges
+        .iter()
+        .map(|&(a, b, _)| {
+            let e = key(b, a);
+            let mut s = slot(e);
+            loop {
+                match table[s] {
+                    (u64::MAX, _) => return None,
+                    (x, k) if x == e => return Some(k),
+                    _ => s = (s + 1) & mask,
                 }
-                e = next[e as usize];
             }
-            None
-        };
-        let twins = edges.iter().map(|&(a, b, _)| twin(a, b)).collect();
-        // Leave the table empty for the next call.
-        for &(a, _, _) in &edges {
-            heads[a as usize] = NONE;
-        }
-        twins
-    });
+        })
+        .collect();
     // Islands: faces joined across shared edges.
     let mut parent: Vec<u32> = (0..faces.len() as u32).collect();
     fn root(parent: &mut [u32], mut i: u32) -> u32 {
