@@ -446,6 +446,9 @@ fn compact(
     let mut map = vec![u32::MAX; pool.len()];
     // A closed half has about half as many vertices as faces.
     let mut vertices = Vec::with_capacity(faces.len() / 2 + 16);
+    // The global id of each kept vertex, in its new order: what the marks and the
+    // sources follow, without a pass over the whole pool for each.
+    let mut kept: Vec<u32> = Vec::with_capacity(faces.len() / 2 + 16);
     // Collected from exact-size iterators rather than pushed face by face: no capacity
     // test per face, and the origins become a plain copy.
     let out: Vec<[u32; 3]> = faces
@@ -458,6 +461,7 @@ fn compact(
                 if *slot == u32::MAX {
                     *slot = vertices.len() as u32;
                     vertices.push(pool[*v as usize]);
+                    kept.push(*v);
                 }
                 *v = *slot;
             }
@@ -465,25 +469,11 @@ fn compact(
         })
         .collect();
     let origins: Vec<FaceOrigin> = faces.iter().map(|&(_, origin)| origin).collect();
-    if let Some(sources) = sources {
-        sources.clear();
-        sources.resize(vertices.len(), u32::MAX);
-        for (old, &new) in map.iter().enumerate() {
-            if new != u32::MAX {
-                sources[new as usize] = old as u32;
-            }
-        }
-    }
     // The marks follow the vertices to their new numbers.
-    let enclosed = enclosed.map(|marks| {
-        let mut moved = vec![false; vertices.len()];
-        for (old, &new) in map.iter().enumerate() {
-            if new != u32::MAX {
-                moved[new as usize] = marks[old];
-            }
-        }
-        moved
-    });
+    let enclosed = enclosed.map(|marks| kept.iter().map(|&old| marks[old as usize]).collect());
+    if let Some(sources) = sources {
+        *sources = kept;
+    }
     Mesh::from_parts_unchecked(vertices, out, origins).with_enclosed(enclosed)
 }
 
