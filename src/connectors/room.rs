@@ -100,7 +100,7 @@ fn cut_shortfall(mesh: &Mesh, faces: &[usize], radius: f64) -> f64 {
         }
         i
     }
-    let mut boundary: Vec<(u32, DVec3, DVec3)> = Vec::new();
+    let mut boundary: Vec<(u32, DVec3, DVec3)> = Vec::with_capacity(edges.len());
     for (&(a, b, k), twin) in edges.iter().zip(twins) {
         match twin {
             Some(other) => {

@@ -177,11 +177,12 @@ fn merge_facets((vertices, tris, adj): Hull) -> Result<HullFacets, PoseError> {
     order.sort_unstable();
     let plane_tol = PLANE_TOL_REL * diagonal;
     let mut region = vec![NONE; tris.len()];
-    let mut members: Vec<u32> = Vec::new();
-    let mut stack: Vec<u32> = Vec::new();
-    let mut points: Vec<(DVec2, u32)> = Vec::new();
-    let mut facets = Vec::new();
-    let mut corners = Vec::new();
+    // Sized for the worst case up front, so that none of them regrows.
+    let mut members: Vec<u32> = Vec::with_capacity(tris.len());
+    let mut stack: Vec<u32> = Vec::with_capacity(tris.len());
+    let mut points: Vec<(DVec2, u32)> = Vec::with_capacity(3 * tris.len());
+    let mut facets = Vec::with_capacity(tris.len());
+    let mut corners = Vec::with_capacity(3 * tris.len());
     for &(_, seed) in &order {
         if region[seed as usize] != NONE {
             continue;
@@ -296,7 +297,8 @@ fn joggled_hull(points: &[DVec3]) -> Result<Hull, PoseError> {
     if convex_hull(&moved, &mut tris, &mut adj) {
         // Hull vertices in order of first use, renumbered.
         let mut local = vec![NONE; points.len()];
-        let mut vertices = Vec::new();
+        // A closed triangulated sphere has about half as many vertices as triangles.
+        let mut vertices = Vec::with_capacity(tris.len() / 2 + 2);
         for t in &mut tris {
             for i in t.iter_mut() {
                 let slot = &mut local[*i as usize];

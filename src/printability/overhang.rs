@@ -165,7 +165,11 @@ impl OverhangEvaluator {
         let mut count = vec![0u32; 6 * k * k + 1];
         let mut vertices = Vec::with_capacity(mesh.vertices().len());
         let enclosed = mesh.enclosed_vertices();
-        let mut hull_points = Vec::new();
+        let mut hull_points = Vec::with_capacity(if enclosed.is_some() {
+            mesh.vertices().len()
+        } else {
+            0
+        });
         // One pass over the faces into per-thread scratch (bin, cross product and its
         // length, corners renumbered in face order), then a scatter into bin order that
         // normalises: in one loop the division waited on the square root, the longest

@@ -138,6 +138,8 @@ impl Scratch {
             count += u32::from(f.alive);
             i
         }));
+        tris.reserve(count as usize);
+        adj.reserve(count as usize);
         for f in self.faces.iter().filter(|f| f.alive) {
             tris.push(f.v);
             adj.push(f.adj.map(|g| index[g as usize]));

@@ -224,13 +224,15 @@ fn triangulate_region<'a>(
     // Local positions: the outer loop, then each hole. `next[i]` is the loop successor.
     let origin = outer.pts[0];
     let tolerance = (outer.max - outer.min).length() * 1e-9;
-    let mut pts: Vec<DVec2> = Vec::new();
-    let mut ids: Vec<u32> = Vec::new();
-    let mut next: Vec<u32> = Vec::new();
+    // Sized up front from the loops' lengths, so that none of them regrows.
+    let total = outer.pts.len() + holes.clone().map(|h| h.pts.len()).sum::<usize>();
+    let mut pts: Vec<DVec2> = Vec::with_capacity(total);
+    let mut ids: Vec<u32> = Vec::with_capacity(total);
+    let mut next: Vec<u32> = Vec::with_capacity(total);
     // What earcut sees: the points that are not (nearly) collinear, by local index.
-    let mut kept: Vec<u32> = Vec::new();
+    let mut kept: Vec<u32> = Vec::with_capacity(total);
     let mut hole_starts: Vec<u32> = Vec::new();
-    let mut tris: Vec<[u32; 3]> = Vec::new();
+    let mut tris: Vec<[u32; 3]> = Vec::with_capacity(total + 2 * holes.clone().count());
     for (k, lp) in std::iter::once(outer).chain(holes).enumerate() {
         let start = pts.len() as u32;
         let len = lp.pts.len() as u32;
@@ -253,7 +255,7 @@ fn triangulate_region<'a>(
     }
     // (A flat outer loop with real holes cannot happen; verification would catch it.)
     if kept.len() >= 3 && hole_starts.first() != Some(&0) {
-        let mut flat: Vec<u32> = Vec::new();
+        let mut flat: Vec<u32> = Vec::with_capacity(3 * total);
         earcut::Earcut::new().earcut(
             kept.iter().map(|&i| pts[i as usize].to_array()),
             &hole_starts,

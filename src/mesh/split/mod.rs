@@ -165,12 +165,15 @@ fn split_with(
 
     // 2. Distribute faces. Vertices get global ids: originals keep theirs, split
     // vertices are numbered after them.
+    // A plane crosses a closed surface of F faces along a few √F of them: room for
+    // that many new vertices and section edges saves their regrowing.
+    let crossed = 4 * (mesh.face_count() as f64).sqrt() as usize + 16;
     let mut b = Builder {
         verts,
         dist: &dist,
         side: &side,
         n,
-        extra: Vec::new(),
+        extra: Vec::with_capacity(crossed),
         edge_vertex: HashMap::default(),
         // Most faces of a cell lie wholly on one side: room for all on both saves the
         // regrowing, which cost more than the memory.
@@ -178,7 +181,7 @@ fn split_with(
             Vec::with_capacity(mesh.face_count() + 64),
             Vec::with_capacity(mesh.face_count() + 64),
         ],
-        neg_plane_edges: Vec::new(),
+        neg_plane_edges: Vec::with_capacity(crossed),
     };
     for (&face, &origin) in mesh.faces().iter().zip(mesh.origins()) {
         b.distribute(face, origin);
