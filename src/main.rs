@@ -5,11 +5,6 @@ mod cli;
 
 use std::process::ExitCode;
 
-// A search allocates a few meshes per evaluation on every core; glibc's malloc locks
-// its arenas between the threads, mimalloc keeps a heap per thread.
-#[global_allocator]
-static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
-
 fn main() -> ExitCode {
     cli::main()
 }
