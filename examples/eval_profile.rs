@@ -110,12 +110,7 @@ fn main() {
             });
         }
         "polish" => {
-            let genes: Vec<f64> = args
-                .next()
-                .expect("genes")
-                .split(',')
-                .map(|g| g.parse().expect("gene"))
-                .collect();
+            let genes = parse_genes(args.next());
             let start_genome = cleave::search::genome_from_genes(&genes);
             let obj = obj.with_memo(None);
             let config = cleave::search::PolishConfig {
@@ -139,48 +134,23 @@ fn main() {
             );
         }
         "near" => {
-            let genes: Vec<f64> = args
-                .next()
-                .expect("genes")
-                .split(',')
-                .map(|g| g.parse().expect("gene"))
-                .collect();
+            let genes = parse_genes(args.next());
             let mut stream = rng::stream(7, 1, 0);
-            let near: Vec<_> = (0..n)
-                .map(|_| {
-                    let moved: Vec<f64> = genes
-                        .iter()
-                        .map(|g| (g + 0.02 * rng::normal(&mut stream)).clamp(0.0, 1.0))
-                        .collect();
-                    cleave::search::genome_from_genes(&moved)
-                })
-                .collect();
+            let near: Vec<_> = (0..n).map(|_| moved(&genes, 0.02, &mut stream)).collect();
             let start = std::time::Instant::now();
             let sum: f64 = near.iter().map(|g| obj.evaluate(g).overhang_mm2).sum();
             let each = start.elapsed().as_secs_f64() / n as f64;
             println!("{:.3} ms each, sum {sum}", each * 1e3);
         }
         "band" => {
-            let genes: Vec<f64> = args
-                .next()
-                .expect("genes")
-                .split(',')
-                .map(|g| g.parse().expect("gene"))
-                .collect();
+            let genes = parse_genes(args.next());
             let mut stream = rng::stream(7, 1, 0);
             for sigma in [0.02, 0.01, 0.005, 0.0025] {
                 let mut band = 0usize;
                 for _ in 0..n {
                     let planes: Vec<_> = (0..8)
                         .map(|_| {
-                            let moved: Vec<f64> = genes
-                                .iter()
-                                .map(|g| (g + sigma * rng::normal(&mut stream)).clamp(0.0, 1.0))
-                                .collect();
-                            cleave::search::cut_plane(
-                                &cleave::search::genome_from_genes(&moved)[0],
-                                &frame,
-                            )
+                            cleave::search::cut_plane(&moved(&genes, sigma, &mut stream)[0], &frame)
                         })
                         .collect();
                     band += (0..mesh.face_count())
@@ -203,4 +173,25 @@ fn main() {
         }
         _ => panic!("unknown mode {mode}"),
     }
+}
+
+/// The comma-separated genes of a mode's argument.
+fn parse_genes(arg: Option<String>) -> Vec<f64> {
+    arg.expect("genes")
+        .split(',')
+        .map(|g| g.parse().expect("gene"))
+        .collect()
+}
+
+/// `genes` moved by a normal step of `sigma` in every gene, as a genome.
+fn moved(
+    genes: &[f64],
+    sigma: f64,
+    stream: &mut rand_chacha::ChaCha8Rng,
+) -> cleave::search::CutGenome {
+    let moved: Vec<f64> = genes
+        .iter()
+        .map(|g| (g + sigma * rng::normal(stream)).clamp(0.0, 1.0))
+        .collect();
+    cleave::search::genome_from_genes(&moved)
 }
