@@ -272,13 +272,20 @@ pub fn decompose(
         "front scored on the full mesh"
     );
     let (mut front, mut chosen_index) = choose_on_full(points, tolerance);
+    let before = front[chosen_index].fitness.overhang_mm2;
     let (polished, spent) = prepared.polish(&front[chosen_index], config.search.seed);
     evaluations += spent;
     if let Some(better) = polished {
         front.push(better);
         (front, chosen_index) = choose_on_full(front, tolerance);
     }
-    tracing::debug!(s = start.elapsed().as_secs_f64(), spent, "polished");
+    tracing::debug!(
+        s = start.elapsed().as_secs_f64(),
+        spent,
+        before,
+        after = front[chosen_index].fitness.overhang_mm2,
+        "polished"
+    );
     let chosen = front[chosen_index].clone();
     let mut cut = realise(model, &chosen.genome, config, prepared.source)?;
     tracing::debug!(s = start.elapsed().as_secs_f64(), "realised");

@@ -34,6 +34,11 @@ pub fn solid_components(mesh: Mesh, diagonal: f64) -> Vec<Mesh> {
     parts
 }
 
+/// Whether `mesh` is at most one connected piece.
+pub(crate) fn is_connected(mesh: &Mesh) -> bool {
+    component_labels(mesh).is_none()
+}
+
 fn single(mesh: Mesh) -> Vec<Mesh> {
     if mesh.is_empty() {
         Vec::new()

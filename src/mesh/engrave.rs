@@ -380,7 +380,7 @@ fn sunk(
     }
     let surface = triangulate_section(&open, n, &|i: u32| vertices[i as usize])
         .map_err(|_| EngraveError::Open)?;
-    for f in surface {
+    for f in surface.triangles {
         faces.push(f);
         origins.push(cut);
     }

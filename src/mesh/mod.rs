@@ -18,7 +18,7 @@ pub mod threemf;
 mod trimesh;
 
 pub use check::{NotSolid, Topology, TopologyError, check_closed, into_solid, topology};
-pub(crate) use components::Sets;
+pub(crate) use components::{Sets, is_connected};
 pub use components::{connected_components, into_components, solid_components};
 pub use engrave::{EngraveError, FlatRegion, Outline, Recess, Room, engrave, sink};
 pub use obj::{ObjError, parse_obj};
@@ -26,7 +26,7 @@ pub use overlap::{Overlap, overlapping_shells};
 pub use repair::{RepairReport, Unrepairable, repair};
 pub use simplify::{Simplified, simplify};
 pub use split::{CapError, Pieces, Plane, Split, SplitError, snap_tolerance, split, split_pieces};
-pub(crate) use split::{TrackedHalf, split_tracked};
+pub(crate) use split::{TrackedHalf, split_tracked, split_whole};
 pub use stl::{
     StlError, StlErrorKind, StlFile, StlFormat, parse_stl, read_stl, write_stl, write_stl_to,
 };

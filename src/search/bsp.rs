@@ -2,7 +2,7 @@
 
 use std::borrow::Cow;
 
-use crate::mesh::{Mesh, Plane, Split, SplitError, solid_components, split};
+use crate::mesh::{Mesh, Plane, Split, SplitError, is_connected, solid_components, split_whole};
 
 /// What applying a tree of cuts to a mesh gave.
 #[derive(Clone, Debug, Default)]
@@ -103,32 +103,61 @@ pub(crate) fn leaf_paths(planes: &[Plane]) -> Vec<Vec<(usize, bool)>> {
         .collect()
 }
 
-/// The meshes of one cell cut by `plane`: (negative side, positive side, whether the
-/// plane split any material). `diagonal` is the model's, for dropping specks.
+/// The meshes of one cell cut by a plane.
+pub(crate) struct CellSplit {
+    /// The meshes on the negative and on the positive side.
+    pub sides: [Vec<Mesh>; 2],
+    /// For each side, whether each of its meshes is one connected piece.
+    pub connected: [bool; 2],
+    /// Whether the plane split any material.
+    pub cut: bool,
+}
+
+/// The meshes of one cell cut by `plane`. `diagonal` is the model's, for dropping
+/// specks; `connected` says that every mesh is one connected piece, as the pieces of a
+/// cut are (a mesh the plane misses goes to its side as it is, connected or not).
 ///
 /// Takes each mesh as a `Cow` so that a mesh wholly on one side is moved, not copied,
 /// when the caller owns it.
 pub(crate) fn split_cell<'a>(
     meshes: impl IntoIterator<Item = Cow<'a, Mesh>>,
+    connected: bool,
     plane: &Plane,
     tag: u32,
     snap: f64,
     diagonal: f64,
-) -> Result<(Vec<Mesh>, Vec<Mesh>, bool), SplitError> {
-    let (mut negs, mut poss) = (Vec::new(), Vec::new());
-    let mut cut_material = false;
+) -> Result<CellSplit, SplitError> {
+    let mut out = CellSplit {
+        sides: Default::default(),
+        connected: [true; 2],
+        cut: false,
+    };
+    let [negs, poss] = &mut out.sides;
     for m in meshes {
-        match split(&m, plane, tag, snap)? {
-            Split::Both { negative, positive } => {
-                cut_material = true;
+        match split_whole(&m, plane, tag, snap)? {
+            // Telling the pieces apart cost more than the split itself: skipped where
+            // the section shows there is one on each side.
+            (Split::Both { negative, positive }, true) if connected => {
+                out.cut = true;
+                negs.push(negative);
+                poss.push(positive);
+            }
+            (Split::Both { negative, positive }, _) => {
+                out.cut = true;
                 negs.extend(solid_components(negative, diagonal));
                 poss.extend(solid_components(positive, diagonal));
             }
-            Split::Negative => negs.push(m.into_owned()),
-            Split::Positive => poss.push(m.into_owned()),
+            (Split::Negative, _) => {
+                negs.push(m.into_owned());
+                out.connected[0] &= connected;
+            }
+            (Split::Positive, _) => {
+                poss.push(m.into_owned());
+                out.connected[1] &= connected;
+            }
         }
     }
-    Ok((negs, poss, cut_material))
+    Ok(out)
 }
 
 /// Inserts the planes in order into a BSP tree and cuts `mesh` by it.
@@ -138,23 +167,42 @@ pub(crate) fn split_cell<'a>(
 /// convex, so no mesh test is needed to place it. Cap faces of plane `i` are tagged
 /// `FaceOrigin::Cap(i)`. `snap` is the split's snapping distance.
 pub fn apply_cuts(mesh: &Mesh, planes: &[Plane], snap: f64) -> Result<Applied, SplitError> {
+    let connected = !planes.is_empty() && is_connected(mesh);
+    apply_cuts_to(mesh, connected, planes, snap)
+}
+
+/// [`apply_cuts`] on a mesh known to be one connected piece, or not.
+pub(crate) fn apply_cuts_to(
+    mesh: &Mesh,
+    connected: bool,
+    planes: &[Plane],
+    snap: f64,
+) -> Result<Applied, SplitError> {
     let diagonal = mesh.aabb().map_or(0.0, |b| b.diagonal());
     let tree = Tree::new(planes);
     let mut cells: Vec<Vec<Mesh>> = vec![Vec::new(); tree.nodes.len()];
+    let mut whole = vec![false; tree.nodes.len()];
     cells[0].push(mesh.clone());
+    whole[0] = connected;
     let mut effective = Vec::with_capacity(planes.len());
     for (i, (plane, &at)) in planes.iter().zip(&tree.split).enumerate() {
         let meshes = std::mem::take(&mut cells[at]);
-        let (negs, poss, cut_material) = split_cell(
+        let CellSplit {
+            sides: [negs, poss],
+            connected,
+            cut,
+        } = split_cell(
             meshes.into_iter().map(Cow::Owned),
+            whole[at],
             plane,
             i as u32,
             snap,
             diagonal,
         )?;
-        effective.push(cut_material);
+        effective.push(cut);
         cells[2 * i + 1] = negs;
         cells[2 * i + 2] = poss;
+        [whole[2 * i + 1], whole[2 * i + 2]] = connected;
     }
     let pieces = tree
         .leaves()
@@ -210,6 +258,37 @@ mod tests {
         assert_eq!(a.effective, vec![true, false]);
         assert_eq!(a.cut_count(), 1);
         assert_eq!(a.pieces.len(), 2);
+    }
+
+    /// Two unit cubes side by side, apart: one mesh of two pieces.
+    fn two_cubes() -> Mesh {
+        let (mut v, mut f, _) = cube().into_parts();
+        let off = v.len() as u32;
+        let (bv, bf, _) =
+            crate::mesh::cuboid(DVec3::new(3., 0., 0.), DVec3::new(4., 1., 1.)).into_parts();
+        v.extend(bv);
+        f.extend(bf.iter().map(|t| t.map(|i| i + off)));
+        Mesh::new(v, f).unwrap()
+    }
+
+    #[test]
+    fn a_model_in_two_pieces_is_told_apart_where_a_cut_leaves_them() {
+        // Each cut's section is one square, the kind of cut whose halves are not told
+        // apart when the mesh cut is one piece: here the side holding the other cube
+        // holds two, first straight below the root, then one cell down after a miss.
+        let across_first = [plane([0.5, 0.5, 0.5], [1., 0., 0.])];
+        let a = apply_cuts(&two_cubes(), &across_first, 1e-9).unwrap();
+        assert_eq!(a.pieces.len(), 3);
+        let after_a_miss = [
+            plane([0.5, 0.5, 5.0], [0., 0., 1.]),
+            plane([0.5, 0.5, 0.5], [1., 0., 0.]),
+        ];
+        let a = apply_cuts(&two_cubes(), &after_a_miss, 1e-9).unwrap();
+        assert_eq!(a.effective, vec![false, true]);
+        assert_eq!(a.pieces.len(), 3);
+        for p in &a.pieces {
+            check_closed(p).unwrap();
+        }
     }
 
     #[test]

@@ -110,6 +110,8 @@ struct Cell {
     meshes: Vec<Mesh>,
     keys: Vec<PieceKey>,
     cuts: Vec<bool>,
+    /// Whether each mesh is one connected piece (see `split_cell`).
+    connected: bool,
 }
 
 /// The score of one piece: what the objective adds up.
@@ -246,6 +248,8 @@ pub(crate) struct Job<'a, S> {
     pub snap: f64,
     /// The model's bounding-box diagonal (specks are relative to it).
     pub diagonal: f64,
+    /// Whether the model is one connected piece.
+    pub connected: bool,
     /// Scores one piece.
     pub score: S,
 }
@@ -388,6 +392,7 @@ impl Memo {
                 meshes: vec![job.mesh.clone()],
                 keys: vec![Vec::new()],
                 cuts: Vec::new(),
+                connected: job.connected,
             }));
         };
         if let Some(cell) = local.get(path) {
@@ -400,32 +405,40 @@ impl Memo {
         let parent_path = &path[..path.len() - 1];
         let root_key = [Vec::new()];
         let (parent_meshes, parent_keys, parent_cuts): (&[Mesh], &[PieceKey], &[bool]);
+        let parent_connected;
         let parent;
         if parent_path.is_empty() {
             // Split the model in place rather than copying it into a root cell.
             (parent_meshes, parent_keys, parent_cuts) =
                 (std::slice::from_ref(job.mesh), &root_key, &[]);
+            parent_connected = job.connected;
         } else {
             parent = self.cell(job, parent_indexed, parent_path, local)?;
             (parent_meshes, parent_keys, parent_cuts) =
                 (&parent.meshes, &parent.keys, &parent.cuts);
+            parent_connected = parent.connected;
         }
         let depth = parent_path.len();
         let bits = path[depth].plane;
         let mut sides: [(Vec<Mesh>, Vec<PieceKey>); 2] = Default::default();
         let mut cut_material = false;
+        let mut connected = [true; 2];
         // Mesh by mesh, in order, as `split_cell` goes through a cell: the same pieces
         // in the same order, each with the key of the splits it came from.
         for (mesh, key) in parent_meshes.iter().zip(parent_keys) {
-            let (negs, poss, cut) = split_cell(
+            let split = split_cell(
                 [Cow::Borrowed(mesh)],
+                parent_connected,
                 &job.planes[plane],
                 depth_tag(depth),
                 job.snap,
                 job.diagonal,
             )?;
+            let cut = split.cut;
             cut_material |= cut;
-            for (side, meshes) in [negs, poss].into_iter().enumerate() {
+            connected[0] &= split.connected[0];
+            connected[1] &= split.connected[1];
+            for (side, meshes) in split.sides.into_iter().enumerate() {
                 let (out, keys) = &mut sides[side];
                 for (component, m) in meshes.into_iter().enumerate() {
                     let mut k = key.clone();
@@ -454,6 +467,7 @@ impl Memo {
                 meshes,
                 keys,
                 cuts: cuts.clone(),
+                connected: connected[usize::from(positive)],
             });
             self.cells.insert(path.clone(), cell.clone());
             local.insert(path, cell.clone());
@@ -617,6 +631,35 @@ mod tests {
         }
         let stats = memoised.memo_stats().unwrap();
         assert!(stats.splits_done * 2 < stats.splits_needed, "{stats:?}");
+    }
+
+    #[test]
+    fn a_model_in_two_pieces_keeps_them_apart_in_the_memo_too() {
+        // Two bars 10 mm apart: a cut across one leaves the other beside its half.
+        let bar = |x: f64| crate::mesh::cuboid(DVec3::new(x, 0., 0.), DVec3::new(x + 5., 5., 40.));
+        let (mut v, mut f, _) = bar(0.0).into_parts();
+        let (bv, bf, _) = bar(15.0).into_parts();
+        let off = v.len() as u32;
+        v.extend(bv);
+        f.extend(bf.iter().map(|t| t.map(|i| i + off)));
+        let mesh = Mesh::new(v, f).unwrap();
+        let frame: Aabb = mesh.aabb().unwrap();
+        let at = |p: [f64; 3]| frame.min + frame.size() * DVec3::from(p);
+        let across_both = cut_genes(at([0.5, 0.5, 0.5]), DVec3::Z, &frame);
+        let across_one = cut_genes(at([0.1, 0.5, 0.5]), DVec3::X, &frame);
+        // Level with the top: it touches the bars and splits nothing.
+        let beyond = cut_genes(at([0.5, 0.5, 1.0]), DVec3::Z, &frame);
+        let fresh = objective(&mesh).with_memo(None);
+        let memoised = objective(&mesh);
+        for (g, pieces) in [
+            (vec![across_one], 3),
+            (vec![beyond, across_one], 3),
+            (vec![across_both, across_one], 5),
+        ] {
+            let want = fresh.score(&g).unwrap();
+            assert_eq!(want.pieces.len(), pieces, "{g:?}");
+            same_scored(&want, &memoised.score(&g).unwrap());
+        }
     }
 
     #[test]

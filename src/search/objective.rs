@@ -10,7 +10,7 @@ use crate::connectors::joint_shortfall;
 use crate::mesh::{Aabb, Mesh, SplitError, snap_tolerance};
 use crate::printability::{Pose, PoseOptions, best_pose};
 
-use super::bsp::{Applied, apply_cuts};
+use super::bsp::{Applied, apply_cuts_to};
 use super::fitness::Fitness;
 use super::genome::{Cut, CutGenome, cut_plane};
 use super::memo::{Job, Leaves, Memo, MemoStats, PieceScore, default_cell_bytes};
@@ -99,6 +99,9 @@ pub struct Objective {
     frame: Aabb,
     snap: f64,
     diagonal: f64,
+    /// Whether the mesh is one connected piece, which lets a split whose section is one
+    /// region skip telling its halves' pieces apart.
+    connected: bool,
     min_piece_mm3: f64,
     config: ObjectiveConfig,
     memo: Option<Arc<Memo>>,
@@ -114,12 +117,14 @@ impl Objective {
         let mesh = mesh.with_enclosed_vertices();
         let snap = snap_tolerance(&mesh);
         let diagonal = mesh.aabb().map_or(0.0, |b| b.diagonal());
+        let connected = crate::mesh::is_connected(&mesh);
         let memo = Some(Arc::new(Memo::new(default_cell_bytes(&mesh))));
         Objective {
             mesh,
             frame,
             snap,
             diagonal,
+            connected,
             min_piece_mm3: config.min_piece_fraction.max(0.0) * model_volume_mm3,
             config,
             memo,
@@ -178,7 +183,8 @@ impl Objective {
         let planes: Vec<_> = genome.iter().map(|c| cut_plane(c, &self.frame)).collect();
         let (pieces, effective): (Vec<ScoredPiece>, Vec<bool>) = match &self.memo {
             None => {
-                let Applied { pieces, effective } = apply_cuts(&self.mesh, &planes, self.snap)?;
+                let Applied { pieces, effective } =
+                    apply_cuts_to(&self.mesh, self.connected, &planes, self.snap)?;
                 let pieces = pieces
                     .into_iter()
                     .map(|mesh| {
@@ -242,6 +248,7 @@ impl Objective {
             planes,
             snap: self.snap,
             diagonal: self.diagonal,
+            connected: self.connected,
             score: |m: &Mesh| self.piece_score(m),
         }
     }

@@ -74,6 +74,7 @@ pub fn polish(
             found.offer(g, *f);
         }
         let values: Vec<f64> = scores.iter().map(|f| f.penalised()).collect();
+        tracing::trace!(spent, best = found.best_overhang(), "polish generation");
         if es.tell(&candidates, &values).is_some() {
             break;
         }

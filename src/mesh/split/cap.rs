@@ -31,15 +31,27 @@ struct Loop {
     max: DVec2,
 }
 
+/// A closed plane section: its triangles and how many regions (an outer boundary with
+/// the holes in it) they make.
+pub(crate) struct Section {
+    /// The triangles, facing `+n`.
+    pub triangles: Vec<[u32; 3]>,
+    /// The regions, each triangulated as one connected patch.
+    pub regions: usize,
+}
+
 /// Triangulates the section bounded by `open` (directed edges, counter-clockwise around
 /// material seen from `+n`). Returned triangles face `+n`.
 pub(crate) fn triangulate(
     open: &[(u32, u32)],
     n: DVec3,
     position: &impl Fn(u32) -> DVec3,
-) -> Result<Vec<[u32; 3]>, CapError> {
+) -> Result<Section, CapError> {
     if open.is_empty() {
-        return Ok(Vec::new());
+        return Ok(Section {
+            triangles: Vec::new(),
+            regions: 0,
+        });
     }
     // A right-handed basis (u, v, n): counter-clockwise in (u, v) is counter-clockwise
     // seen from +n.
@@ -51,14 +63,18 @@ pub(crate) fn triangulate(
     };
     let loops = chain_loops(open, &to_2d)?;
     let mut triangles = Vec::with_capacity(open.len() * 2);
-    for (outer, holes) in nest(&loops) {
+    let regions = nest(&loops);
+    for (outer, holes) in &regions {
         triangulate_region(
-            &loops[outer],
+            &loops[*outer],
             holes.iter().map(|&h| &loops[h]),
             &mut triangles,
         )?;
     }
-    Ok(triangles)
+    Ok(Section {
+        triangles,
+        regions: regions.len(),
+    })
 }
 
 /// Chains directed edges into closed loops.

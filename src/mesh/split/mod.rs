@@ -98,6 +98,25 @@ const POS: i8 = 1;
 /// they had, so caps of earlier cuts stay recognisable. `snap` is the distance under
 /// which a vertex counts as lying on the plane (see [`snap_tolerance`]).
 pub fn split(mesh: &Mesh, plane: &Plane, cut: u32, snap: f64) -> Result<Split, SplitError> {
+    split_with(mesh, plane, cut, snap, None).map(|(split, _)| split)
+}
+
+/// [`split`], and whether each half is known to be one connected piece when `mesh` is:
+/// true when no vertex lay on the plane and the section is one region (an outer
+/// boundary with the holes in it).
+///
+/// Why that suffices: every connected part of a half's surface reaches the plane, or it
+/// would be a separate part of `mesh`. With no vertex on the plane it reaches it only
+/// through faces the plane crosses, whose new vertices all lie on the section's loops,
+/// and the cap of one region joins all its loops. A vertex on the plane could join two
+/// parts of `mesh` that meet there and nowhere else (a pinch), so it leaves the
+/// question to the caller.
+pub(crate) fn split_whole(
+    mesh: &Mesh,
+    plane: &Plane,
+    cut: u32,
+    snap: f64,
+) -> Result<(Split, bool), SplitError> {
     split_with(mesh, plane, cut, snap, None)
 }
 
@@ -114,7 +133,7 @@ pub(crate) fn split_tracked(
     snap: f64,
 ) -> Result<Option<[TrackedHalf; 2]>, SplitError> {
     let mut sources = [Vec::new(), Vec::new()];
-    let Split::Both { negative, positive } =
+    let (Split::Both { negative, positive }, _) =
         split_with(mesh, plane, cut, snap, Some(&mut sources))?
     else {
         return Ok(None);
@@ -129,23 +148,25 @@ pub(crate) fn split_tracked(
     Ok(Some([(negative, neg_sources), (positive, pos_sources)]))
 }
 
-/// [`split`], with each half's vertex sources (pool ids) written to `sources` when asked.
+/// [`split_whole`], with each half's vertex sources (pool ids) written to `sources` when
+/// asked.
 fn split_with(
     mesh: &Mesh,
     plane: &Plane,
     cut: u32,
     snap: f64,
     sources: Option<&mut [Vec<u32>; 2]>,
-) -> Result<Split, SplitError> {
+) -> Result<(Split, bool), SplitError> {
     // 1. Classify and snap.
     let n = plane.normal;
     let verts = mesh.vertices();
     let mut dist: Vec<f64> = verts.iter().map(|&v| plane.signed_distance(v)).collect();
     let mut side: Vec<i8> = Vec::with_capacity(verts.len());
-    let (mut any_neg, mut any_pos) = (false, false);
+    let (mut any_neg, mut any_pos, mut any_on) = (false, false, false);
     for d in &mut dist {
         let s = if d.abs() <= snap {
             *d = 0.0;
+            any_on = true;
             ON
         } else if *d < 0.0 {
             any_neg = true;
@@ -157,10 +178,10 @@ fn split_with(
         side.push(s);
     }
     if !any_neg {
-        return Ok(Split::Positive);
+        return Ok((Split::Positive, true));
     }
     if !any_pos {
-        return Ok(Split::Negative);
+        return Ok((Split::Negative, true));
     }
 
     // 2. Distribute faces. Vertices get global ids: originals keep theirs, split
@@ -190,7 +211,10 @@ fn split_with(
     // 3. Close the section.
     let open = open_plane_edges(&b.neg_plane_edges);
     let position = |id: u32| b.position(id);
-    let cap = cap::triangulate(&open, n, &position)?;
+    let cap::Section {
+        triangles: cap,
+        regions,
+    } = cap::triangulate(&open, n, &position)?;
 
     let Builder {
         extra,
@@ -219,10 +243,11 @@ fn split_with(
         Some([n, p]) => (Some(n), Some(p)),
         None => (None, None),
     };
-    Ok(Split::Both {
+    let halves = Split::Both {
         negative: compact(&pool, enclosed, &neg_faces, neg_sources),
         positive: compact(&pool, enclosed, &pos_faces, pos_sources),
-    })
+    };
+    Ok((halves, !any_on && regions == 1))
 }
 
 /// The marks of enclosed vertices (see `Mesh::enclosed_vertices`) that still hold after

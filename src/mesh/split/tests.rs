@@ -212,6 +212,73 @@ fn section_touching_itself_at_a_vertex() {
     assert!((cap_area(&neg) - 2.0).abs() < 1e-12);
 }
 
+#[test]
+fn a_vertex_on_the_plane_leaves_the_pieces_to_be_told_apart() {
+    // A mesh whose parts meet only at a vertex on the plane could leave a side in two
+    // pieces whatever the section: `split_whole` does not answer for it. Here, the two
+    // tetrahedra above, the halves still meet at the apex each keeps.
+    let d = |x, y, z| DVec3::new(x, y, z);
+    let left = tetra([
+        d(0., 0., 0.),
+        d(-2., -1., -1.),
+        d(-2., 1., -1.),
+        d(-2., 0., 1.),
+    ]);
+    let right = tetra([
+        d(0., 0., 0.),
+        d(2., -1., -1.),
+        d(2., 1., -1.),
+        d(2., 0., 1.),
+    ]);
+    let m = weld_exact(merged(left, right));
+    let through_apex = Plane::new(DVec3::ZERO, DVec3::Z).unwrap();
+    let (halves, whole) = split_whole(&m, &through_apex, 7, snap_tolerance(&m)).unwrap();
+    assert!(matches!(halves, Split::Both { .. }) && !whole);
+    // Just above the apex the section is two triangles, two regions: not called whole,
+    // though the parts below still meet at the apex.
+    let above = Plane::new(DVec3::new(0.0, 0.0, 0.1), DVec3::Z).unwrap();
+    let (halves, whole) = split_whole(&m, &above, 7, snap_tolerance(&m)).unwrap();
+    let Split::Both { negative, .. } = halves else {
+        panic!("the plane cuts both tetrahedra");
+    };
+    assert!(!whole);
+    assert_eq!(connected_components(&negative).len(), 1);
+}
+
+#[test]
+fn a_split_called_whole_has_one_piece_on_each_side() {
+    let Some(arch) = crate::test_meshes::synthetic_solid("arch") else {
+        return;
+    };
+    let torus = torus(DVec3::ZERO, 20.0, 6.0, 24, 12);
+    let (mut whole_cuts, mut split_apart) = (0, 0);
+    for m in [&arch, &torus] {
+        let b = m.aabb().unwrap();
+        for i in 0..400 {
+            // Planes through points spread over the box, normals over the sphere.
+            let t = |k: u32| ((i * k) % 97) as f64 / 97.0;
+            let point = b.min + (b.max - b.min) * DVec3::new(t(31), t(57), t(73));
+            let plane = Plane::new(point, unit(t(11), t(43))).unwrap();
+            let (halves, whole) = split_whole(m, &plane, 7, snap_tolerance(m)).unwrap();
+            let Split::Both { negative, positive } = halves else {
+                continue;
+            };
+            let pieces = [&negative, &positive].map(|h| connected_components(h).len());
+            if whole {
+                assert_eq!(pieces, [1, 1], "plane {plane:?}");
+                whole_cuts += 1;
+            } else if pieces != [1, 1] {
+                split_apart += 1;
+            }
+        }
+    }
+    // Both answers came up, and some of the cuts not called whole did part a side.
+    assert!(
+        whole_cuts > 100 && split_apart > 10,
+        "{whole_cuts} {split_apart}"
+    );
+}
+
 /// Merges vertices with identical coordinates.
 fn weld_exact(m: Mesh) -> Mesh {
     let (v, f, _) = m.into_parts();
