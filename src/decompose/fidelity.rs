@@ -78,11 +78,14 @@ pub(super) fn resample(model: &Mesh, vertex_fraction: f64) -> Resampled {
     }
 }
 
-/// The vertex fraction of the mesh the search scouts on, when it scouts on a coarser
-/// copy of the search mesh (`search_triangles` triangles) at all.
-pub(super) fn scout_fraction(model: &Mesh, search_triangles: usize) -> Option<f64> {
-    (search_triangles >= SCOUT_SCALE * SCOUT_TRIANGLES)
-        .then(|| fraction_for(model, SCOUT_TRIANGLES))
+/// Whether the search scouts on a coarser copy of a search mesh of `search_triangles`.
+pub(super) fn scouts_on_copy(search_triangles: usize) -> bool {
+    search_triangles >= SCOUT_SCALE * SCOUT_TRIANGLES
+}
+
+/// The vertex fraction of the copy the search scouts on, when it does.
+pub(super) fn scout_fraction(model: &Mesh) -> f64 {
+    fraction_for(model, SCOUT_TRIANGLES)
 }
 
 /// The vertex fraction of the mesh the chosen solution is polished on: the full model
@@ -114,9 +117,10 @@ mod tests {
             return;
         };
         let faces = torus.face_count() as f64;
-        let f = scout_fraction(&torus, 8000).expect("an 8,000-triangle search scouts");
+        assert!(scouts_on_copy(8000), "an 8,000-triangle search scouts");
+        let f = scout_fraction(&torus);
         assert!((f * faces - SCOUT_TRIANGLES as f64).abs() < 1.0, "{f}");
-        assert_eq!(scout_fraction(&torus, 2 * SCOUT_TRIANGLES - 1), None);
+        assert!(!scouts_on_copy(2 * SCOUT_TRIANGLES - 1));
         let scouted = resample(&torus, f);
         assert!(scouted.simplified && scouted.closed);
         let n = scouted.mesh.face_count() as f64;

@@ -287,7 +287,7 @@ pub fn decompose(
         "polished"
     );
     let chosen = front[chosen_index].clone();
-    let mut cut = realise(model, &chosen.genome, config, prepared.source)?;
+    let mut cut = realise(&prepared.full, &chosen.genome, config)?;
     tracing::debug!(s = start.elapsed().as_secs_f64(), "realised");
     if config.label_pieces {
         number_pieces(&mut cut.pieces, config);
@@ -316,7 +316,7 @@ pub fn apply_genome(
     let start = Instant::now();
     let prepared = prepare(model, config)?;
     let chosen = prepared.point(genome.clone());
-    let mut cut = realise(model, genome, config, prepared.source)?;
+    let mut cut = realise(&prepared.full, genome, config)?;
     if config.label_pieces {
         number_pieces(&mut cut.pieces, config);
     }
@@ -514,18 +514,28 @@ fn prepare(model: &Mesh, config: &DecomposeConfig) -> Result<Prepared, Decompose
     let frame = frame_of(model);
     let volume = model.signed_volume();
     let fraction = config.fidelity.vertex_fraction(model);
-    let searched = fidelity::resample(model, fraction);
-    let pose = best_pose(model, &config.objective.pose)?;
     // The paper's methods, and a fidelity the user set, search as they are told; with
     // no cut allowed there is nothing to scout.
-    let scouts = config.search.method == Method::Hybrid && config.search.max_cuts > 0;
-    let scouted = match config.fidelity {
-        Fidelity::Triangles(_) if scouts => {
-            fidelity::scout_fraction(model, searched.mesh.face_count())
-                .map(|f| fidelity::resample(model, f))
-        }
-        _ => None,
-    };
+    let scouts = config.search.method == Method::Hybrid
+        && config.search.max_cuts > 0
+        && matches!(config.fidelity, Fidelity::Triangles(_));
+    // The two copies are simplified at once (each took a third of the preparation on
+    // the full bunny): the scout copy whenever the search mesh may be large enough to
+    // want one, kept once it is known to be.
+    let ((searched, scouted), pose) = rayon::join(
+        || {
+            rayon::join(
+                || fidelity::resample(model, fraction),
+                || {
+                    (scouts && fidelity::scouts_on_copy(model.face_count()))
+                        .then(|| fidelity::resample(model, fidelity::scout_fraction(model)))
+                },
+            )
+        },
+        || best_pose(model, &config.objective.pose),
+    );
+    let pose = pose?;
+    let scouted = scouted.filter(|_| fidelity::scouts_on_copy(searched.mesh.face_count()));
     let source = SourceFacts {
         triangles: model.face_count(),
         search_triangles: searched.mesh.face_count(),

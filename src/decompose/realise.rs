@@ -3,7 +3,7 @@
 
 use glam::{DMat3, DMat4, DVec3};
 
-use super::{DecomposeConfig, DecomposeError, Piece, SourceFacts, frame_of};
+use super::{DecomposeConfig, DecomposeError, Piece};
 use crate::connectors::{Connectors, add_connectors};
 use crate::label::engrave_label;
 use crate::mesh::{FaceOrigin, Mesh, Plane};
@@ -18,16 +18,14 @@ pub(super) struct Cut {
     pub(super) feasible: bool,
 }
 
-/// Cuts the full mesh by `genome` and poses and places every piece.
+/// Cuts the full mesh (`full`'s) by `genome` and poses and places every piece.
 pub(super) fn realise(
-    model: &Mesh,
+    full: &Objective,
     genome: &CutGenome,
     config: &DecomposeConfig,
-    source: SourceFacts,
 ) -> Result<Cut, DecomposeError> {
-    let frame = frame_of(model);
-    let objective = &config.objective_config();
-    let full = Objective::new(model.clone(), frame, source.volume_mm3, *objective).with_memo(None);
+    let frame = *full.frame();
+    let objective = full.config();
     let scored = full.score(genome)?;
     // Cap ids are genome positions; number the effective cuts 0, 1, … for people.
     let mut cut_number = vec![usize::MAX; genome.len()];

@@ -185,8 +185,10 @@ impl Objective {
             None => {
                 let Applied { pieces, effective } =
                     apply_cuts_to(&self.mesh, self.connected, &planes, self.snap)?;
+                // In parallel: without a memo this scores a few large meshes (the
+                // full model's pieces), the slowest part of choosing and realising.
                 let pieces = pieces
-                    .into_iter()
+                    .into_par_iter()
                     .map(|mesh| {
                         let score = self.piece_score(&mesh);
                         ScoredPiece::new(mesh, score)
