@@ -73,6 +73,7 @@ fn hybrid(
         GLOBAL_GENERATIONS,
         &mut |_| {},
     );
+    tracing::debug!(evaluations, "global phase ended");
     // Inert cuts shape the tree but split nothing: without them a genome cuts the same
     // pieces, and its length is its cut count, as CMA-ES's run for that count needs.
     let seeds = archive
