@@ -186,10 +186,9 @@ fn tetra(p: [DVec3; 4]) -> Mesh {
     m
 }
 
-#[test]
-fn section_touching_itself_at_a_vertex() {
-    // Two tetrahedra sharing only their apex (edges stay manifold): the plane z = 0
-    // through the apex cuts two triangles that touch at that vertex.
+/// Two tetrahedra sharing only their apex at the origin (edges stay manifold), one
+/// each side of x = 0.
+fn apex_to_apex() -> Mesh {
     let d = |x, y, z| DVec3::new(x, y, z);
     let left = tetra([
         d(0., 0., 0.),
@@ -203,7 +202,13 @@ fn section_touching_itself_at_a_vertex() {
         d(2., 1., -1.),
         d(2., 0., 1.),
     ]);
-    let m = weld_exact(merged(left, right));
+    weld_exact(merged(left, right))
+}
+
+#[test]
+fn section_touching_itself_at_a_vertex() {
+    // The plane z = 0 through the apex cuts two triangles that touch at that vertex.
+    let m = apex_to_apex();
     check_closed(&m).unwrap();
     assert_eq!(m.vertices().len(), 7);
     let (neg, pos) = both(&m, Plane::new(DVec3::ZERO, DVec3::Z).unwrap());
@@ -217,20 +222,7 @@ fn a_vertex_on_the_plane_leaves_the_pieces_to_be_told_apart() {
     // A mesh whose parts meet only at a vertex on the plane could leave a side in two
     // pieces whatever the section: `split_whole` does not answer for it. Here, the two
     // tetrahedra above, the halves still meet at the apex each keeps.
-    let d = |x, y, z| DVec3::new(x, y, z);
-    let left = tetra([
-        d(0., 0., 0.),
-        d(-2., -1., -1.),
-        d(-2., 1., -1.),
-        d(-2., 0., 1.),
-    ]);
-    let right = tetra([
-        d(0., 0., 0.),
-        d(2., -1., -1.),
-        d(2., 1., -1.),
-        d(2., 0., 1.),
-    ]);
-    let m = weld_exact(merged(left, right));
+    let m = apex_to_apex();
     let through_apex = Plane::new(DVec3::ZERO, DVec3::Z).unwrap();
     let (halves, whole) = split_whole(&m, &through_apex, 7, snap_tolerance(&m)).unwrap();
     assert!(matches!(halves, Split::Both { .. }) && !whole);
