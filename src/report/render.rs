@@ -325,8 +325,21 @@ impl Canvas {
     }
 
     /// The picture as PNG bytes.
+    ///
+    /// Compressed in png's fast mode rather than tiny-skia's default: on the full
+    /// bunny's pictures deflate was most of the drawing time, and a few more kilobytes
+    /// of PNG cost nobody anything.
     pub fn encode_png(&self) -> Result<Vec<u8>, String> {
-        self.pixmap.encode_png().map_err(|e| e.to_string())
+        let rgba = self.pixmap.clone().take_demultiplied();
+        let mut data = Vec::new();
+        let mut encoder = png::Encoder::new(&mut data, self.pixmap.width(), self.pixmap.height());
+        encoder.set_color(png::ColorType::Rgba);
+        encoder.set_depth(png::BitDepth::Eight);
+        encoder.set_compression(png::Compression::Fast);
+        let mut writer = encoder.write_header().map_err(|e| e.to_string())?;
+        writer.write_image_data(&rgba).map_err(|e| e.to_string())?;
+        writer.finish().map_err(|e| e.to_string())?;
+        Ok(data)
     }
 
     /// The colour of one pixel.
@@ -385,6 +398,27 @@ mod tests {
         );
         assert_eq!(inked(0, 300, 100, 400), 0, "nothing far from the numbers");
         assert!(canvas.encode_png().is_ok());
+    }
+
+    #[test]
+    fn the_png_decodes_to_the_pixels_drawn() {
+        let cube = cuboid(DVec3::ZERO, DVec3::splat(10.0));
+        let camera = Camera::three_quarter(DVec3::Z, cube.vertices().iter().copied(), 120, 0.1);
+        let mut canvas = Canvas::new(120);
+        canvas.draw_mesh(&camera, &cube, |_| [200, 100, 50]);
+        let bytes = canvas.encode_png().unwrap();
+        let mut reader = png::Decoder::new(std::io::Cursor::new(bytes))
+            .read_info()
+            .unwrap();
+        let mut rgba = vec![0; reader.output_buffer_size().unwrap()];
+        let info = reader.next_frame(&mut rgba).unwrap();
+        assert_eq!((info.width, info.height), (120, 120));
+        assert_eq!(info.color_type, png::ColorType::Rgba);
+        for (x, y) in [(2, 2), (60, 60), (30, 90), (90, 30)] {
+            let i = 4 * (y * 120 + x) as usize;
+            let want = canvas.pixel(x, y).unwrap();
+            assert_eq!(&rgba[i..i + 3], &want[..], "pixel ({x}, {y})");
+        }
     }
 
     #[test]
