@@ -364,12 +364,18 @@ mod tests {
     use super::*;
     use crate::mesh::cuboid;
 
+    /// A 10 mm cube in orange, seen three-quarter on a canvas of `size` pixels.
+    fn drawn_cube(size: u32) -> Canvas {
+        let cube = cuboid(DVec3::ZERO, DVec3::splat(10.0));
+        let camera = Camera::three_quarter(DVec3::Z, cube.vertices().iter().copied(), size, 0.1);
+        let mut canvas = Canvas::new(size);
+        canvas.draw_mesh(&camera, &cube, |_| [200, 100, 50]);
+        canvas
+    }
+
     #[test]
     fn a_cube_fills_the_middle_and_leaves_the_corners_white() {
-        let cube = cuboid(DVec3::ZERO, DVec3::splat(10.0));
-        let camera = Camera::three_quarter(DVec3::Z, cube.vertices().iter().copied(), 200, 0.1);
-        let mut canvas = Canvas::new(200);
-        canvas.draw_mesh(&camera, &cube, |_| [200, 100, 50]);
+        let canvas = drawn_cube(200);
         assert_eq!(canvas.pixel(2, 2), Some([255, 255, 255]));
         let middle = canvas.pixel(100, 100).unwrap();
         assert_ne!(middle, [255, 255, 255]);
@@ -402,10 +408,7 @@ mod tests {
 
     #[test]
     fn the_png_decodes_to_the_pixels_drawn() {
-        let cube = cuboid(DVec3::ZERO, DVec3::splat(10.0));
-        let camera = Camera::three_quarter(DVec3::Z, cube.vertices().iter().copied(), 120, 0.1);
-        let mut canvas = Canvas::new(120);
-        canvas.draw_mesh(&camera, &cube, |_| [200, 100, 50]);
+        let canvas = drawn_cube(120);
         let bytes = canvas.encode_png().unwrap();
         let mut reader = png::Decoder::new(std::io::Cursor::new(bytes))
             .read_info()
