@@ -167,19 +167,14 @@ fn link(parent: &mut [u32], ra: u32, rb: u32) -> u32 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::mesh::trimesh::tests::cuboid;
+    use crate::mesh::trimesh::tests::{cuboid, merged};
     use glam::DVec3;
 
     #[test]
     fn two_disjoint_boxes_are_two_components() {
         let a = cuboid(DVec3::ZERO, DVec3::ONE);
         let b = cuboid(DVec3::splat(3.0), DVec3::splat(5.0));
-        let (mut v, mut f, _) = a.into_parts();
-        let off = v.len() as u32;
-        let (bv, bf, _) = b.into_parts();
-        v.extend(bv);
-        f.extend(bf.iter().map(|t| t.map(|i| i + off)));
-        let parts = connected_components(&Mesh::new(v, f).unwrap());
+        let parts = connected_components(&merged(a, b));
         assert_eq!(parts.len(), 2);
         assert!((parts[0].signed_volume() - 1.0).abs() < 1e-12);
         assert!((parts[1].signed_volume() - 8.0).abs() < 1e-12);

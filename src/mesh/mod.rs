@@ -34,4 +34,4 @@ pub use trimesh::{Aabb, FaceOrigin, InvalidMesh, Mesh};
 
 /// Analytic shapes for unit tests across the crate.
 #[cfg(test)]
-pub(crate) use trimesh::tests::cuboid;
+pub(crate) use trimesh::tests::{cuboid, merged};

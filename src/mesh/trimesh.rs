@@ -347,6 +347,16 @@ pub enum InvalidMesh {
 pub(crate) mod tests {
     use super::*;
 
+    /// Two meshes as one (their vertex ids shifted apart).
+    pub(crate) fn merged(a: Mesh, b: Mesh) -> Mesh {
+        let (mut v, mut f, _) = a.into_parts();
+        let off = v.len() as u32;
+        let (bv, bf, _) = b.into_parts();
+        v.extend(bv);
+        f.extend(bf.iter().map(|t| t.map(|i| i + off)));
+        Mesh::new(v, f).unwrap()
+    }
+
     /// An axis-aligned box `[min, max]`, outward wound: 12 faces, 8 vertices.
     pub(crate) fn cuboid(min: DVec3, max: DVec3) -> Mesh {
         let v = (0..8)

@@ -262,13 +262,8 @@ mod tests {
 
     /// Two unit cubes side by side, apart: one mesh of two pieces.
     fn two_cubes() -> Mesh {
-        let (mut v, mut f, _) = cube().into_parts();
-        let off = v.len() as u32;
-        let (bv, bf, _) =
-            crate::mesh::cuboid(DVec3::new(3., 0., 0.), DVec3::new(4., 1., 1.)).into_parts();
-        v.extend(bv);
-        f.extend(bf.iter().map(|t| t.map(|i| i + off)));
-        Mesh::new(v, f).unwrap()
+        let other = crate::mesh::cuboid(DVec3::new(3., 0., 0.), DVec3::new(4., 1., 1.));
+        crate::mesh::merged(cube(), other)
     }
 
     #[test]

@@ -637,12 +637,7 @@ mod tests {
     fn a_model_in_two_pieces_keeps_them_apart_in_the_memo_too() {
         // Two bars 10 mm apart: a cut across one leaves the other beside its half.
         let bar = |x: f64| crate::mesh::cuboid(DVec3::new(x, 0., 0.), DVec3::new(x + 5., 5., 40.));
-        let (mut v, mut f, _) = bar(0.0).into_parts();
-        let (bv, bf, _) = bar(15.0).into_parts();
-        let off = v.len() as u32;
-        v.extend(bv);
-        f.extend(bf.iter().map(|t| t.map(|i| i + off)));
-        let mesh = Mesh::new(v, f).unwrap();
+        let mesh = crate::mesh::merged(bar(0.0), bar(15.0));
         let frame: Aabb = mesh.aabb().unwrap();
         let at = |p: [f64; 3]| frame.min + frame.size() * DVec3::from(p);
         let across_both = cut_genes(at([0.5, 0.5, 0.5]), DVec3::Z, &frame);

@@ -5,7 +5,7 @@ use proptest::prelude::*;
 
 use super::*;
 use crate::mesh::check_closed;
-use crate::mesh::trimesh::tests::cuboid;
+use crate::mesh::trimesh::tests::{cuboid, merged};
 
 /// A ring torus around +Z: major radius `big`, minor `small`, `nu`×`nv` quads.
 pub(crate) fn torus(center: DVec3, big: f64, small: f64, nu: u32, nv: u32) -> Mesh {
@@ -28,16 +28,6 @@ pub(crate) fn torus(center: DVec3, big: f64, small: f64, nu: u32, nv: u32) -> Me
         }
     }
     Mesh::new(verts, faces).unwrap()
-}
-
-/// Two meshes as one (their vertex ids shifted apart).
-fn merged(a: Mesh, b: Mesh) -> Mesh {
-    let (mut v, mut f, _) = a.into_parts();
-    let off = v.len() as u32;
-    let (bv, bf, _) = b.into_parts();
-    v.extend(bv);
-    f.extend(bf.iter().map(|t| t.map(|i| i + off)));
-    Mesh::new(v, f).unwrap()
 }
 
 fn both(mesh: &Mesh, plane: Plane) -> (Mesh, Mesh) {
