@@ -86,8 +86,21 @@ fn component_labels(mesh: &Mesh) -> Option<(Vec<u32>, u32)> {
 
 fn gather(mesh: &Mesh, face_label: &[u32], count: u32) -> Vec<Mesh> {
     let nv = mesh.vertices().len();
-    let mut parts: Vec<(Vec<_>, Vec<_>, Vec<_>)> = (0..count)
-        .map(|_| (Vec::new(), Vec::new(), Vec::new()))
+    // Sized from each component's face count (a closed one has about half as many
+    // vertices), so that none regrows face by face.
+    let mut sizes = vec![0usize; count as usize];
+    for &l in face_label {
+        sizes[l as usize] += 1;
+    }
+    let mut parts: Vec<(Vec<_>, Vec<_>, Vec<_>)> = sizes
+        .iter()
+        .map(|&n| {
+            (
+                Vec::with_capacity(n / 2 + 2),
+                Vec::with_capacity(n),
+                Vec::with_capacity(n),
+            )
+        })
         .collect();
     let mut local = vec![u32::MAX; nv];
     for (fi, (f, &l)) in mesh.faces().iter().zip(face_label).enumerate() {

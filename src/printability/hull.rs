@@ -443,9 +443,11 @@ fn convex_hull_2d<T: Copy>(items: &mut [T], pos: impl Fn(&T) -> DVec2) -> Vec<T>
         let (a, b) = (pos(a), pos(b));
         a.x.total_cmp(&b.x).then(a.y.total_cmp(&b.y))
     });
-    let chain = |h: &mut Vec<T>, q: T| {
+    // The chain from `start` on: the lower hull first, then the upper one after it, in
+    // one vector sized for both (each pass pushes at most every point once).
+    let chain = |h: &mut Vec<T>, start: usize, q: T| {
         let p = pos(&q);
-        while h.len() >= 2 {
+        while h.len() >= start + 2 {
             let (a, b) = (pos(&h[h.len() - 2]), pos(&h[h.len() - 1]));
             if (b - a).perp_dot(p - a) > 0.0 {
                 break;
@@ -454,18 +456,18 @@ fn convex_hull_2d<T: Copy>(items: &mut [T], pos: impl Fn(&T) -> DVec2) -> Vec<T>
         }
         h.push(q);
     };
-    let mut lower = Vec::new();
+    let mut hull = Vec::with_capacity(items.len() + 1);
     for &q in items.iter() {
-        chain(&mut lower, q);
+        chain(&mut hull, 0, q);
     }
-    let mut upper = Vec::new();
+    // Each chain's last point is the other's first.
+    hull.pop();
+    let start = hull.len();
     for &q in items.iter().rev() {
-        chain(&mut upper, q);
+        chain(&mut hull, start, q);
     }
-    lower.pop();
-    upper.pop();
-    lower.extend(upper);
-    lower
+    hull.pop();
+    hull
 }
 
 /// True when `p` lies inside the convex hull of `points` by more than `margin`.

@@ -92,16 +92,21 @@ fn chain_loops(open: &[(u32, u32)], to_2d: &impl Fn(u32) -> DVec2) -> Result<Vec
         lo..hi
     };
     let mut loops = Vec::new();
+    // Edges not yet in a loop: room for the next loop's points, so that a long loop
+    // does not regrow its vectors point by point.
+    let mut free_edges = edges.len();
     for first in 0..edges.len() {
         if used[first] {
             continue;
         }
         used[first] = true;
         let (start, mut at) = edges[first];
-        let mut ids = vec![start];
+        let mut ids = Vec::with_capacity(free_edges);
+        ids.push(start);
         let mut prev_pt = to_2d(start);
         let mut at_pt = to_2d(at);
-        let mut pts = vec![prev_pt];
+        let mut pts = Vec::with_capacity(free_edges);
+        pts.push(prev_pt);
         while at != start {
             if ids.len() > edges.len() {
                 return Err(CapError::OpenChain { vertex: at });
@@ -128,6 +133,7 @@ fn chain_loops(open: &[(u32, u32)], to_2d: &impl Fn(u32) -> DVec2) -> Result<Vec
             at = edges[e].1;
             at_pt = to_2d(at);
         }
+        free_edges -= ids.len();
         loops.push(make_loop(ids, pts));
     }
     Ok(loops)

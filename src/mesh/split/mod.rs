@@ -195,7 +195,7 @@ fn split_with(
         side: &side,
         n,
         extra: Vec::with_capacity(crossed),
-        edge_vertex: HashMap::default(),
+        edge_vertex: HashMap::with_capacity_and_hasher(crossed, Default::default()),
         // Most faces of a cell lie wholly on one side: room for all on both saves the
         // regrowing, which cost more than the memory.
         faces: [
