@@ -180,7 +180,10 @@ impl OverhangEvaluator {
             let (per_face, remap) = (&mut scratch.per_face, &mut scratch.remap);
             per_face.clear();
             remap.clear();
-            remap.resize(mesh.vertices().len(), u32::MAX);
+            // A mesh whose vertices come in the order its faces first use them (what a
+            // split or a separation into pieces makes) keeps its numbers: no table is
+            // needed until a face breaks that order.
+            let mut in_order = true;
             for (f, &tri) in faces_in.iter().enumerate() {
                 let c = mesh.face_cross(f);
                 let len2 = c.length_squared();
@@ -195,16 +198,32 @@ impl OverhangEvaluator {
                 // A loop, not `map(…)`: rustc left that closure a call per corner.
                 let mut t = tri;
                 for i in &mut t {
-                    let r = &mut remap[*i as usize];
-                    if *r == u32::MAX {
-                        *r = vertices.len() as u32;
+                    let next = vertices.len() as u32;
+                    if in_order && *i > next {
+                        // Out of order: every vertex so far kept its number.
+                        in_order = false;
+                        remap.resize(mesh.vertices().len(), u32::MAX);
+                        for (k, r) in remap[..next as usize].iter_mut().enumerate() {
+                            *r = k as u32;
+                        }
+                    }
+                    let id = if in_order {
+                        *i
+                    } else {
+                        let r = &mut remap[*i as usize];
+                        if *r == u32::MAX {
+                            *r = next;
+                        }
+                        *r
+                    };
+                    if id == next {
                         let p = mesh.vertices()[*i as usize];
                         vertices.push(p);
                         if enclosed.is_some_and(|e| !e[*i as usize]) {
                             hull_points.push(p);
                         }
                     }
-                    *i = *r;
+                    *i = id;
                 }
                 per_face.push((b, [c.x, c.y, c.z, len2.sqrt()], t));
             }
@@ -225,7 +244,8 @@ impl OverhangEvaluator {
             (normal_area, faces)
         });
 
-        let mut bins = Vec::new();
+        let used = count.windows(2).filter(|w| w[0] != w[1]).count();
+        let mut bins = Vec::with_capacity(used);
         for b in 0..6 * k * k {
             let (start, end) = (count[b], count[b + 1]);
             if start == end {
