@@ -111,7 +111,7 @@ impl Scratch {
         }
         for i in 0..p.len() as u32 {
             if i != a && i != b && i != c && i != d {
-                self.assign(p, i, 0..4, eps);
+                assign_to(&mut self.faces[..4], &mut self.next, p[i as usize], i, eps);
             }
         }
 
@@ -149,6 +149,9 @@ impl Scratch {
     }
 
     /// Appends the face `v` with its plane; `false` if it has no normal.
+    // Inlined: once per new face, sixteen million times per search of the full bunny,
+    // where the call cost a sixth of its instructions.
+    #[inline(always)]
     fn push_face(&mut self, p: &[DVec3], v: [u32; 3]) -> bool {
         let [a, b, c] = v.map(|i| p[i as usize]);
         let cross = (b - a).cross(c - a);
@@ -169,25 +172,6 @@ impl Scratch {
         });
         self.seen.push((NONE, false));
         true
-    }
-
-    /// Puts point `i` into the outside set of the first face in `faces` it lies more
-    /// than `eps` above; a point above none of them is inside the hull and dropped.
-    fn assign(&mut self, p: &[DVec3], i: u32, faces: std::ops::Range<usize>, eps: f64) {
-        let q = p[i as usize];
-        for f in faces {
-            let face = &mut self.faces[f];
-            let dist = face.n.dot(q) - face.d;
-            if dist > eps {
-                self.next[i as usize] = face.outside;
-                face.outside = i;
-                if dist > face.far_dist {
-                    face.far_dist = dist;
-                    face.far = i;
-                }
-                return;
-            }
-        }
     }
 
     /// Adds the farthest outside point of face `f` to the hull.
@@ -275,10 +259,12 @@ impl Scratch {
             self.faces[g].alive = false;
             let mut i = self.faces[g].outside;
             self.faces[g].outside = NONE;
+            // The new faces and the links borrowed once for the whole set.
+            let (new_faces, links) = (&mut self.faces[first..], &mut self.next);
             while i != NONE {
-                let next = self.next[i as usize];
+                let next = links[i as usize];
                 if i != eye {
-                    self.assign(p, i, first..self.faces.len(), eps);
+                    assign_to(new_faces, links, p[i as usize], i, eps);
                 }
                 i = next;
             }
@@ -296,17 +282,42 @@ impl Scratch {
     }
 }
 
+/// Puts point `i` (at `q`) into the outside set of the first of `faces` it lies more
+/// than `eps` above; a point above none of them is inside the hull and dropped.
+/// Inlined: it runs once per point and visible face, tens of millions of times per
+/// search.
+#[inline(always)]
+fn assign_to(faces: &mut [Face], next: &mut [u32], q: DVec3, i: u32, eps: f64) {
+    for face in faces {
+        let dist = face.n.dot(q) - face.d;
+        if dist > eps {
+            next[i as usize] = face.outside;
+            face.outside = i;
+            if dist > face.far_dist {
+                face.far_dist = dist;
+                face.far = i;
+            }
+            return;
+        }
+    }
+}
+
 /// Four points spanning a tetrahedron well above rounding: the two farthest apart of
 /// the axis extremes, the point farthest from their line, the point farthest from
 /// their plane.
 fn initial_simplex(p: &[DVec3], eps: f64) -> Option<[u32; 4]> {
+    // The extremes' coordinates kept beside their indices: one load per point, not one
+    // per comparison.
     let mut ext = [0usize; 6];
+    let (mut lo, mut hi) = (p[0], p[0]);
     for (i, q) in p.iter().enumerate() {
         for axis in 0..3 {
-            if q[axis] < p[ext[2 * axis]][axis] {
+            if q[axis] < lo[axis] {
+                lo[axis] = q[axis];
                 ext[2 * axis] = i;
             }
-            if q[axis] > p[ext[2 * axis + 1]][axis] {
+            if q[axis] > hi[axis] {
+                hi[axis] = q[axis];
                 ext[2 * axis + 1] = i;
             }
         }
