@@ -116,10 +116,38 @@ struct Scratch {
     per_face: Vec<(u32, [f64; 4], [u32; 3])>,
     /// Mesh vertex → index into `vertices`.
     remap: Vec<u32>,
+    /// The face arrays of the last evaluator dropped on this thread, for the next one:
+    /// a fresh pair came zeroed, 2.5 % of a search's instructions.
+    spare: (Vec<[f64; 4]>, Vec<[u32; 3]>),
 }
 
 thread_local! {
     static SCRATCH: std::cell::RefCell<Scratch> = std::cell::RefCell::new(Scratch::default());
+}
+
+/// Gives `v` length `len`, filling with `fill` only what is new.
+fn fit<T: Copy>(v: &mut Vec<T>, len: usize, fill: T) {
+    if v.len() < len {
+        v.resize(len, fill);
+    } else {
+        v.truncate(len);
+    }
+}
+
+impl Drop for OverhangEvaluator {
+    fn drop(&mut self) {
+        let spare = (
+            std::mem::take(&mut self.normal_area),
+            std::mem::take(&mut self.faces),
+        );
+        // `try_`: an evaluator may be dropped while its thread's locals go, or from
+        // inside `new` on the same thread.
+        let _ = SCRATCH.try_with(|cell| {
+            if let Ok(mut scratch) = cell.try_borrow_mut() {
+                scratch.spare = spare;
+            }
+        });
+    }
 }
 
 /// A run of faces whose normals lie within angle `a` of `axis`.
@@ -232,8 +260,14 @@ impl OverhangEvaluator {
             }
             let kept = per_face.len();
             let mut slot = count.clone();
-            let mut normal_area = vec![[0.0; 4]; kept];
-            let mut faces = vec![[0u32; 3]; kept];
+            let (mut normal_area, mut faces) = std::mem::take(&mut scratch.spare);
+            // The scatter below writes every slot, so old contents may stay; a spare
+            // much larger than this mesh would only hold memory while it is in use.
+            if normal_area.capacity() > 4 * kept + 1024 {
+                (normal_area, faces) = Default::default();
+            }
+            fit(&mut normal_area, kept, [0.0; 4]);
+            fit(&mut faces, kept, [0; 3]);
             // Faces keep their mesh order within a bin: the order the areas are added.
             for &(b, [x, y, z, len], t) in per_face.iter() {
                 let s = slot[b as usize] as usize;
