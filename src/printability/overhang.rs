@@ -140,8 +140,8 @@ impl Drop for OverhangEvaluator {
             std::mem::take(&mut self.normal_area),
             std::mem::take(&mut self.faces),
         );
-        // `try_`: an evaluator may be dropped while its thread's locals go, or from
-        // inside `new` on the same thread.
+        // `try_`, so that a drop never panics: not while the thread's locals are torn
+        // down, nor if a drop ever came while `new` holds the scratch.
         let _ = SCRATCH.try_with(|cell| {
             if let Ok(mut scratch) = cell.try_borrow_mut() {
                 scratch.spare = spare;
@@ -208,10 +208,7 @@ impl OverhangEvaluator {
             let (per_face, remap) = (&mut scratch.per_face, &mut scratch.remap);
             per_face.clear();
             remap.clear();
-            // A mesh whose vertices come in the order its faces first use them (what a
-            // split or a separation into pieces makes) keeps its numbers: no table is
-            // needed until a face breaks that order.
-            let mut in_order = true;
+            remap.resize(mesh.vertices().len(), u32::MAX);
             for (f, &tri) in faces_in.iter().enumerate() {
                 let c = mesh.face_cross(f);
                 let len2 = c.length_squared();
@@ -226,32 +223,16 @@ impl OverhangEvaluator {
                 // A loop, not `map(…)`: rustc left that closure a call per corner.
                 let mut t = tri;
                 for i in &mut t {
-                    let next = vertices.len() as u32;
-                    if in_order && *i > next {
-                        // Out of order: every vertex so far kept its number.
-                        in_order = false;
-                        remap.resize(mesh.vertices().len(), u32::MAX);
-                        for (k, r) in remap[..next as usize].iter_mut().enumerate() {
-                            *r = k as u32;
-                        }
-                    }
-                    let id = if in_order {
-                        *i
-                    } else {
-                        let r = &mut remap[*i as usize];
-                        if *r == u32::MAX {
-                            *r = next;
-                        }
-                        *r
-                    };
-                    if id == next {
+                    let r = &mut remap[*i as usize];
+                    if *r == u32::MAX {
+                        *r = vertices.len() as u32;
                         let p = mesh.vertices()[*i as usize];
                         vertices.push(p);
                         if enclosed.is_some_and(|e| !e[*i as usize]) {
                             hull_points.push(p);
                         }
                     }
-                    *i = id;
+                    *i = *r;
                 }
                 per_face.push((b, [c.x, c.y, c.z, len2.sqrt()], t));
             }
