@@ -125,15 +125,6 @@ thread_local! {
     static SCRATCH: std::cell::RefCell<Scratch> = std::cell::RefCell::new(Scratch::default());
 }
 
-/// Gives `v` length `len`, filling with `fill` only what is new.
-fn fit<T: Copy>(v: &mut Vec<T>, len: usize, fill: T) {
-    if v.len() < len {
-        v.resize(len, fill);
-    } else {
-        v.truncate(len);
-    }
-}
-
 impl Drop for OverhangEvaluator {
     fn drop(&mut self) {
         let spare = (
@@ -247,8 +238,9 @@ impl OverhangEvaluator {
             if normal_area.capacity() > 4 * kept + 1024 {
                 (normal_area, faces) = Default::default();
             }
-            fit(&mut normal_area, kept, [0.0; 4]);
-            fit(&mut faces, kept, [0; 3]);
+            // `resize` fills only what is new (and truncates a longer spare).
+            normal_area.resize(kept, [0.0; 4]);
+            faces.resize(kept, [0; 3]);
             // Faces keep their mesh order within a bin: the order the areas are added.
             for &(b, [x, y, z, len], t) in per_face.iter() {
                 let s = slot[b as usize] as usize;
