@@ -194,25 +194,25 @@ impl Scratch {
                         (mesh.vertices()[a as usize], mesh.vertices()[b as usize])
                     }),
             );
-            let members = &mut self.candidates;
-            members.clear();
+            let candidates = &mut self.candidates;
+            candidates.clear();
             let (m0, m1) = (self.member_start[r], self.member_start[r + 1]);
-            members.extend(self.members[m0 as usize..m1 as usize].iter().map(|&k| {
+            candidates.extend(self.members[m0 as usize..m1 as usize].iter().map(|&k| {
                 let [a, b, c] = mesh.triangle(faces[k as usize].1);
                 ((b - a).cross(c - a).length_squared(), (a + b + c) / 3.0)
             }));
-            let area: f64 = members.iter().map(|m| 0.5 * m.0.sqrt()).sum();
+            let area: f64 = candidates.iter().map(|m| 0.5 * m.0.sqrt()).sum();
             // No disc of the radius fits in less area than its own.
             let mut best: f64 = if area < std::f64::consts::PI * radius * radius {
                 (area / std::f64::consts::PI).sqrt()
             } else {
-                let tried = members.len().min(CANDIDATES);
-                if tried < members.len() {
-                    members.select_nth_unstable_by(tried, |x, y| y.0.total_cmp(&x.0));
+                let tried = candidates.len().min(CANDIDATES);
+                if tried < candidates.len() {
+                    candidates.select_nth_unstable_by(tried, |x, y| y.0.total_cmp(&x.0));
                 }
-                members[..tried].sort_by(|x, y| y.0.total_cmp(&x.0));
+                candidates[..tried].sort_by(|x, y| y.0.total_cmp(&x.0));
                 let mut best = 0.0f64;
-                for &(_, c) in &members[..tried] {
+                for &(_, c) in &candidates[..tried] {
                     best = best.max(clearance(c, segments));
                     if best >= radius {
                         break;
