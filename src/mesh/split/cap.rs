@@ -310,14 +310,12 @@ fn triangulate_region<'a>(
         tris.extend(region);
     }
     let vertices = pts.len();
-    let mut edges = Vec::new();
-    let tris = restore_dropped_points(tris, &next, &mut edges)
-        .filter(|t| {
-            if edges.is_empty() {
-                sorted_edges(t, &mut edges);
-            }
-            covers_sorted(&edges, &next)
+    let tris = restore_dropped_points(tris, &next)
+        .filter(|(t, edges)| match edges {
+            Some(edges) => edges.close(&next),
+            None => Edges::of(t, vertices).close(&next),
         })
+        .map(|(t, _)| t)
         .or_else(|| {
             // earcut needs a simple polygon; a surface that folds through itself can
             // give a section that crosses itself. Ear clipping every loop on its own
@@ -330,7 +328,7 @@ fn triangulate_region<'a>(
                 clip_ears(&pts, ring, lp.area2.signum(), &mut tris);
                 start += lp.pts.len() as u32;
             }
-            covers_boundary_once(&tris, &next).then_some(tris)
+            Edges::of(&tris, vertices).close(&next).then_some(tris)
         })
         .ok_or(CapError::Triangulation { vertices })?;
     out.extend(tris.iter().map(|t| t.map(|i| ids[i as usize])));
@@ -436,27 +434,24 @@ fn corners(pts: &[DVec2], tolerance: f64) -> Vec<u32> {
 /// `(p, c1, x), (c1, c2, x), …, (ck, q, x)`. The dropped points lie on the segment
 /// `p–q`, so the fan covers the same area.
 ///
-/// `edges` gets the sorted directed edges (see [`sorted_edges`]) of the answer when
-/// nothing had to be restored, and is left empty otherwise.
+/// With the answer come its edges when nothing had to be restored (they are earcut's).
 fn restore_dropped_points(
     tris: Vec<[u32; 3]>,
     next: &[u32],
-    edges: &mut Vec<u64>,
-) -> Option<Vec<[u32; 3]>> {
-    sorted_edges(&tris, edges);
-    let directed = &*edges;
+) -> Option<(Vec<[u32; 3]>, Option<Edges>)> {
+    let edges = Edges::of(&tris, next.len());
     // Gaps are judged on earcut's own edges only: the fan edges added below are interior
     // by construction.
-    let gaps: Vec<(u32, u32)> = directed
+    let mut gaps: Vec<(u32, u32)> = edges
+        .edges
         .iter()
-        .map(|&e| ((e >> 32) as u32, e as u32))
-        .filter(|&(p, q)| next[p as usize] != q && directed.binary_search(&edge_key(q, p)).is_err())
+        .filter(|&&(p, q, reversed)| next[p as usize] != q && !reversed)
+        .map(|&(p, q, _)| (p, q))
         .collect();
     if gaps.is_empty() {
-        return Some(tris);
+        return Some((tris, Some(edges)));
     }
-    edges.clear();
-    // (Already sorted: taken in order from the sorted keys.)
+    gaps.sort_unstable();
     let mut done = Vec::with_capacity(tris.len() + next.len());
     let mut work = tris;
     while let Some(t) = work.pop() {
@@ -478,50 +473,90 @@ fn restore_dropped_points(
             }
         }
     }
-    Some(done)
+    Some((done, None))
 }
 
-/// Whether every loop edge is used by exactly one triangle and every other triangle edge
-/// is matched by its reverse: the cap closes the section with no gap or overlap.
-fn covers_boundary_once(tris: &[[u32; 3]], next: &[u32]) -> bool {
-    let mut directed = Vec::new();
-    sorted_edges(tris, &mut directed);
-    covers_sorted(&directed, next)
+/// The directed edges of a region's triangles (in local vertex numbers), each with
+/// whether its reverse is among them.
+///
+/// Found by grouping the edges by their lower end (a counting sort) and marking, per
+/// group, the other ends seen in each direction: linear in the edges. Sorted edge keys
+/// with a binary search per edge took 3 % of a search's instructions.
+struct Edges {
+    /// `(tail, head, reversed)`, grouped by `min(tail, head)`.
+    edges: Vec<(u32, u32, bool)>,
+    /// Whether some directed edge is there more than once.
+    repeated: bool,
 }
 
-/// The directed edges of `tris` as sorted keys (see [`edge_key`]), written to `out`.
-fn sorted_edges(tris: &[[u32; 3]], out: &mut Vec<u64>) {
-    out.clear();
-    out.extend(
-        tris.iter()
-            .flat_map(|t| (0..3).map(move |k| edge_key(t[k], t[(k + 1) % 3]))),
-    );
-    out.sort_unstable();
-}
-
-/// A directed edge as one integer: sorts like the pair `(a, b)`, compares faster.
-fn edge_key(a: u32, b: u32) -> u64 {
-    (u64::from(a) << 32) | u64::from(b)
-}
-
-/// [`covers_boundary_once`] on the sorted directed edges of the triangles.
-fn covers_sorted(directed: &[u64], next: &[u32]) -> bool {
-    if directed.windows(2).any(|w| w[0] == w[1]) {
-        return false;
-    }
-    let mut loop_edges_seen = 0;
-    for &e in directed {
-        let (a, b) = ((e >> 32) as u32, e as u32);
-        let reversed = directed.binary_search(&edge_key(b, a)).is_ok();
-        if next[a as usize] == b {
-            // A loop edge with its reverse present would mean two cap triangles overlap.
-            if reversed {
-                return false;
+impl Edges {
+    /// The edges of `tris`, whose corners are below `vertices`.
+    fn of(tris: &[[u32; 3]], vertices: usize) -> Edges {
+        let directed = || {
+            tris.iter()
+                .flat_map(|t| (0..3).map(move |k| (t[k], t[(k + 1) % 3])))
+        };
+        // Group g is edges[start[g + 1]..start[g + 2]] while filling, edges[start[g]..
+        // start[g + 1]] after.
+        let mut start = vec![0u32; vertices + 2];
+        for (a, b) in directed() {
+            start[a.min(b) as usize + 2] += 1;
+        }
+        for g in 2..start.len() {
+            start[g] += start[g - 1];
+        }
+        let mut edges = vec![(0, 0, false); 3 * tris.len()];
+        for (a, b) in directed() {
+            let slot = &mut start[a.min(b) as usize + 1];
+            edges[*slot as usize] = (a, b, false);
+            *slot += 1;
+        }
+        // `up[w] == g`: the edge g → w is in group g; `down[w] == g`: w → g is.
+        let (mut up, mut down) = (vec![NO_GROUP; vertices], vec![NO_GROUP; vertices]);
+        let mut repeated = false;
+        for g in 0..vertices {
+            let group = &mut edges[start[g] as usize..start[g + 1] as usize];
+            let g = g as u32;
+            for &mut (a, b, _) in group.iter_mut() {
+                let (mark, w) = if a == g { (&mut up, b) } else { (&mut down, a) };
+                repeated |= mark[w as usize] == g;
+                mark[w as usize] = g;
             }
-            loop_edges_seen += 1;
-        } else if !reversed {
+            for (a, b, reversed) in group.iter_mut() {
+                // An edge from a vertex to itself is its own reverse.
+                *reversed = *a == *b
+                    || if *a == g {
+                        down[*b as usize] == g
+                    } else {
+                        up[*a as usize] == g
+                    };
+            }
+        }
+        Edges { edges, repeated }
+    }
+
+    /// Whether the triangles close the region bounded by loop successors `next`: every
+    /// loop edge is used by exactly one triangle and every other triangle edge is
+    /// matched by its reverse, with no gap or overlap.
+    fn close(&self, next: &[u32]) -> bool {
+        if self.repeated {
             return false;
         }
+        let mut loop_edges_seen = 0;
+        for &(a, b, reversed) in &self.edges {
+            if next[a as usize] == b {
+                // A loop edge with its reverse present would mean two cap triangles overlap.
+                if reversed {
+                    return false;
+                }
+                loop_edges_seen += 1;
+            } else if !reversed {
+                return false;
+            }
+        }
+        loop_edges_seen == next.len()
     }
-    loop_edges_seen == next.len()
 }
+
+/// No group: a vertex number no region has.
+const NO_GROUP: u32 = u32::MAX;
