@@ -181,6 +181,8 @@ fn merge_facets((vertices, tris, adj): Hull) -> Result<HullFacets, PoseError> {
     let mut members: Vec<u32> = Vec::with_capacity(tris.len());
     let mut stack: Vec<u32> = Vec::with_capacity(tris.len());
     let mut points: Vec<(DVec2, u32)> = Vec::with_capacity(3 * tris.len());
+    // Per hull vertex, the last facet whose polygon took it as a corner.
+    let mut taken = vec![NONE; vertices.len()];
     let mut facets = Vec::with_capacity(tris.len());
     let mut corners = Vec::with_capacity(3 * tris.len());
     for &(_, seed) in &order {
@@ -255,12 +257,14 @@ fn merge_facets((vertices, tris, adj): Hull) -> Result<HullFacets, PoseError> {
             points.clear();
             for &t in &members {
                 for i in tris[t as usize] {
-                    let p = vertices[i as usize];
-                    points.push((DVec2::new(p.dot(u), p.dot(v)), i));
+                    // Each corner once: marked with the facet that took it.
+                    if taken[i as usize] != r {
+                        taken[i as usize] = r;
+                        let p = vertices[i as usize];
+                        points.push((DVec2::new(p.dot(u), p.dot(v)), i));
+                    }
                 }
             }
-            points.sort_unstable_by_key(|&(_, i)| i);
-            points.dedup_by_key(|&mut (_, i)| i);
             let polygon = convex_hull_2d(&mut points, |&(p, _)| p);
             let n = polygon.len();
             area = 0.5
