@@ -443,7 +443,7 @@ fn restore_dropped_points(
     // Gaps are judged on earcut's own edges only: the fan edges added below are interior
     // by construction.
     let mut gaps: Vec<(u32, u32)> = edges
-        .edges
+        .directed
         .iter()
         .filter(|&&(p, q, reversed)| next[p as usize] != q && !reversed)
         .map(|&(p, q, _)| (p, q))
@@ -451,6 +451,7 @@ fn restore_dropped_points(
     if gaps.is_empty() {
         return Some((tris, Some(edges)));
     }
+    // For the binary searches below.
     gaps.sort_unstable();
     let mut done = Vec::with_capacity(tris.len() + next.len());
     let mut work = tris;
@@ -481,10 +482,10 @@ fn restore_dropped_points(
 ///
 /// Found by grouping the edges by their lower end (a counting sort) and marking, per
 /// group, the other ends seen in each direction: linear in the edges. Sorted edge keys
-/// with a binary search per edge took 3 % of a search's instructions.
+/// with a binary search per edge took 3 % of the full bunny's instructions, this 1.2 %.
 struct Edges {
     /// `(tail, head, reversed)`, grouped by `min(tail, head)`.
-    edges: Vec<(u32, u32, bool)>,
+    directed: Vec<(u32, u32, bool)>,
     /// Whether some directed edge is there more than once.
     repeated: bool,
 }
@@ -532,7 +533,10 @@ impl Edges {
                     };
             }
         }
-        Edges { edges, repeated }
+        Edges {
+            directed: edges,
+            repeated,
+        }
     }
 
     /// Whether the triangles close the region bounded by loop successors `next`: every
@@ -543,7 +547,7 @@ impl Edges {
             return false;
         }
         let mut loop_edges_seen = 0;
-        for &(a, b, reversed) in &self.edges {
+        for &(a, b, reversed) in &self.directed {
             if next[a as usize] == b {
                 // A loop edge with its reverse present would mean two cap triangles overlap.
                 if reversed {
