@@ -226,6 +226,18 @@ impl Planner<'_> {
         mut spots: Vec<Spot>,
         area_mm2: f64,
     ) -> Vec<(Connector, [Hole; 2])> {
+        // Both surfaces at once: each is a BVH over a whole piece, and the two holes of
+        // every spot below are then searched at once too.
+        let missing = pieces.map(|p| !self.surfaces.contains_key(&(p, cut)));
+        let pieces_in = self.pieces;
+        let build =
+            |k: usize| missing[k].then(|| surface_without(&pieces_in[pieces[k]], cut as u32));
+        let (a, b) = rayon::join(|| build(0), || build(1));
+        for (k, surface) in [a, b].into_iter().enumerate() {
+            if let Some(surface) = surface {
+                self.surfaces.insert((pieces[k], cut), surface);
+            }
+        }
         // Roomiest first; the sort is stable, so ties keep grid order.
         spots.sort_by(|x, y| y.1.total_cmp(&x.1));
         let first = self.options.diameter_for(area_mm2);
@@ -292,8 +304,10 @@ impl Planner<'_> {
                 break;
             }
             let (at, _) = spots.remove(pick);
-            let in_a = self.deepest(pieces[0], cut, at, -normal, diameter);
-            let in_b = self.deepest(pieces[1], cut, at, normal, diameter);
+            let (in_a, in_b) = rayon::join(
+                || self.deepest(pieces[0], cut, at, -normal, diameter),
+                || self.deepest(pieces[1], cut, at, normal, diameter),
+            );
             tracing::debug!(
                 cut,
                 ?pieces,
@@ -368,7 +382,7 @@ impl Planner<'_> {
     /// The deepest hole for a pin of `diameter` at `at` going along `dir` into `piece`
     /// that keeps the minimum wall: its pin depth and shape.
     fn deepest(
-        &mut self,
+        &self,
         piece: usize,
         cut: usize,
         at: DVec3,
@@ -396,14 +410,14 @@ impl Planner<'_> {
     /// Whether hole `h` (opening at `at`, along `dir`) has the minimum wall all round
     /// in `piece`: material along the axis past its end, every surface point and every
     /// hole planned before at least the wall away.
-    fn has_room(&mut self, piece: usize, cut: usize, at: DVec3, dir: DVec3, h: &Hole) -> bool {
+    /// `piece`'s surface for `cut` must have been built (see [`Self::joint`]).
+    fn has_room(&self, piece: usize, cut: usize, at: DVec3, dir: DVec3, h: &Hole) -> bool {
+        debug_assert!(
+            self.surfaces.contains_key(&(piece, cut)),
+            "surface not built"
+        );
         let wall = self.options.min_wall_mm;
-        let pieces = self.pieces;
-        let surface = self
-            .surfaces
-            .entry((piece, cut))
-            .or_insert_with(|| surface_without(&pieces[piece], cut as u32));
-        let Some(surface) = surface else {
+        let Some(Some(surface)) = self.surfaces.get(&(piece, cut)) else {
             return false;
         };
         let reach = h.reach_mm + wall;
