@@ -11,7 +11,6 @@ use std::cell::RefCell;
 
 use glam::DVec3;
 
-use super::segment_distance;
 use crate::mesh::{FaceOrigin, Mesh};
 
 /// Marks an empty slot of the edge table.
@@ -45,7 +44,8 @@ struct Scratch {
     boundary_start: Vec<u32>,
     /// Per member of one island: its doubled area squared and its centroid.
     candidates: Vec<(f64, DVec3)>,
-    segments: Vec<(DVec3, DVec3)>,
+    /// One island's boundary edges as `(a, b − a, |b − a|²)`.
+    segments: Vec<(DVec3, DVec3, f64)>,
 }
 
 thread_local! {
@@ -191,7 +191,8 @@ impl Scratch {
                     .iter()
                     .map(|&e| {
                         let (a, b, _) = edges[e as usize];
-                        (mesh.vertices()[a as usize], mesh.vertices()[b as usize])
+                        let (a, b) = (mesh.vertices()[a as usize], mesh.vertices()[b as usize]);
+                        (a, b - a, (b - a).length_squared())
                     }),
             );
             let candidates = &mut self.candidates;
@@ -211,14 +212,18 @@ impl Scratch {
                     candidates.select_nth_unstable_by(tried, |x, y| y.0.total_cmp(&x.0));
                 }
                 candidates[..tried].sort_by(|x, y| y.0.total_cmp(&x.0));
-                let mut best = 0.0f64;
+                // Squared, and a candidate given up once it is no roomier than the best
+                // so far: the square root is monotonic, so the largest clearance is
+                // the root of the largest squared one, and a candidate's nearest
+                // segment can only come nearer.
+                let mut best_squared = f64::NEG_INFINITY;
                 for &(_, c) in &candidates[..tried] {
-                    best = best.max(clearance(c, segments));
-                    if best >= radius {
+                    best_squared = best_squared.max(clearance_squared(c, segments, best_squared));
+                    if best_squared.sqrt() >= radius {
                         break;
                     }
                 }
-                best
+                best_squared.sqrt()
             };
             best = best.min(radius);
             total += 1.0 - best / radius;
@@ -235,6 +240,14 @@ fn group_by_island(
     start: &mut Vec<u32>,
     out: &mut Vec<u32>,
 ) {
+    // Most cuts leave a piece one island: its values are the input, in order.
+    if islands == 1 {
+        out.clear();
+        out.extend(items.map(|(_, v)| v));
+        start.clear();
+        start.extend([0, out.len() as u32]);
+        return;
+    }
     start.clear();
     start.resize(islands + 1, 0);
     for (r, _) in items.clone() {
@@ -255,12 +268,20 @@ fn group_by_island(
     start[0] = 0;
 }
 
-/// Distance from `p` to the nearest of `segments`.
-fn clearance(p: DVec3, segments: &[(DVec3, DVec3)]) -> f64 {
-    segments
-        .iter()
-        .map(|&(a, b)| segment_distance(p, a, b))
-        .fold(f64::INFINITY, f64::min)
+/// Squared distance from `p` to the nearest of `segments` (see [`Scratch::segments`]),
+/// or, once that is known to be at most `enough`, some value at most `enough`.
+///
+/// The distance to each segment as [`super::segment_distance`] takes it, less its root.
+fn clearance_squared(p: DVec3, segments: &[(DVec3, DVec3, f64)], enough: f64) -> f64 {
+    let mut nearest = f64::INFINITY;
+    for &(a, ab, length_squared) in segments {
+        let t = ((p - a).dot(ab) / length_squared.max(f64::MIN_POSITIVE)).clamp(0.0, 1.0);
+        nearest = nearest.min((p - (a + ab * t)).length_squared());
+        if nearest <= enough {
+            break;
+        }
+    }
+    nearest
 }
 
 #[cfg(test)]
