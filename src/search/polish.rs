@@ -2,7 +2,7 @@
 //! remove the last overhang, which global search rarely hits.
 
 use super::cmaes::{CmaConfig, CmaEs, default_lambda};
-use super::front::Archive;
+use super::front::{Archive, Solution};
 use super::genome::{CutGenome, genome_from_genes};
 use super::near::{evaluate_near, rescored};
 use super::objective::Objective;
@@ -38,7 +38,7 @@ impl Default for PolishConfig {
     }
 }
 
-/// Polishes `start` on `objective`, offering every evaluation to `archive`; returns the
+/// Polishes `start` on `objective`, offering what it found to `archive`; returns the
 /// evaluations spent. An empty genome has nothing to polish.
 pub fn polish(
     objective: &Objective,
@@ -47,8 +47,23 @@ pub fn polish(
     config: &PolishConfig,
     archive: &mut Archive,
 ) -> u64 {
+    let (found, spent) = polished(objective, start, seed, config);
+    for s in found {
+        archive.offer(&s.genome, s.fitness);
+    }
+    spent
+}
+
+/// [`polish`] without an archive: what it would offer, in order, and the evaluations
+/// spent; polishes of different starts are then independent of each other.
+pub(crate) fn polished(
+    objective: &Objective,
+    start: &CutGenome,
+    seed: u64,
+    config: &PolishConfig,
+) -> (Vec<Solution>, u64) {
     if start.is_empty() {
-        return 0;
+        return (Vec::new(), 0);
     }
     let lambda = default_lambda(5 * start.len());
     let mut es = CmaEs::new(
@@ -81,8 +96,5 @@ pub fn polish(
     }
     let bests = found.front();
     spent += bests.len() as u64;
-    for s in rescored(objective, bests) {
-        archive.offer(&s.genome, s.fitness);
-    }
-    spent
+    (rescored(objective, bests), spent)
 }

@@ -1,6 +1,8 @@
 //! Running a search: the chosen optimiser, and the NSGA-II run (initial population,
 //! generations evaluated in parallel, the Pareto archive, progress reports, polish).
 
+use rayon::prelude::*;
+
 use super::cmaes_run::{Schedule, Start, cmaes};
 use super::config::{Method, SearchConfig};
 use super::fitness::Fitness;
@@ -8,7 +10,7 @@ use super::front::{Archive, Outcome, Progress};
 use super::genome::CutGenome;
 use super::nsga2::{CutVariation, Individual, Nsga2, Nsga2Config, random_genome};
 use super::objective::{Objective, evaluate_all};
-use super::polish::{POLISH_EVALUATIONS, PolishConfig, polish};
+use super::polish::{POLISH_EVALUATIONS, PolishConfig, polished};
 use super::rng::{self, tag};
 
 /// Runs the configured search on `objective`.
@@ -238,13 +240,31 @@ fn polish_front(
     config: &PolishConfig,
     archive: &mut Archive,
 ) -> u64 {
+    // All at once: each polish starts from the front as it was before any of them, and
+    // what each found is offered in the front's order, as one after the other would.
+    // A polish's generation is a few evaluations, too few to keep two threads busy.
+    let starts: Vec<(u64, CutGenome)> = archive
+        .front()
+        .into_iter()
+        .enumerate()
+        .filter(|(_, start)| start.fitness.is_feasible())
+        .map(|(i, start)| {
+            (
+                rng::sub_seed(seed, tag::POLISH * 1000 + i as u64),
+                start.genome,
+            )
+        })
+        .collect();
+    let found: Vec<_> = starts
+        .par_iter()
+        .map(|(run_seed, genome)| polished(objective, genome, *run_seed, config))
+        .collect();
     let mut spent = 0;
-    for (i, start) in archive.front().into_iter().enumerate() {
-        if !start.fitness.is_feasible() {
-            continue;
+    for (solutions, evaluations) in found {
+        for s in solutions {
+            archive.offer(&s.genome, s.fitness);
         }
-        let run_seed = rng::sub_seed(seed, tag::POLISH * 1000 + i as u64);
-        spent += polish(objective, &start.genome, run_seed, config, archive);
+        spent += evaluations;
     }
     spent
 }
