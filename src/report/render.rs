@@ -168,11 +168,19 @@ impl Canvas {
             let py = y as f64 + 0.5;
             for x in x0..=x1 {
                 let px = x as f64 + 0.5;
-                // Barycentric weights, all ≥ 0 inside whichever way the triangle winds.
+                // Barycentric weights, all ≥ 0 inside whichever way the triangle winds;
+                // each tested as soon as it is known, since most pixels of a thin
+                // triangle's box fail the first.
                 let wa = edge(b, c, px, py) / area;
+                if wa < 0.0 {
+                    continue;
+                }
                 let wb = edge(c, a, px, py) / area;
+                if wb < 0.0 {
+                    continue;
+                }
                 let wc = 1.0 - wa - wb;
-                if wa < 0.0 || wb < 0.0 || wc < 0.0 {
+                if wc < 0.0 {
                     continue;
                 }
                 let z = (wa * a.z + wb * b.z + wc * c.z) as f32;
