@@ -33,6 +33,7 @@ use std::sync::atomic::{AtomicU64, Ordering::Relaxed};
 
 use quick_cache::Weighter;
 use quick_cache::sync::Cache;
+use rayon::prelude::*;
 
 use crate::mesh::{FaceOrigin, Mesh, Plane, SplitError};
 use crate::printability::Pose;
@@ -112,6 +113,12 @@ struct Cell {
     cuts: Vec<bool>,
     /// Whether each mesh is one connected piece (see `split_cell`).
     connected: bool,
+}
+
+/// A leaf of one evaluation: known to the memo, or to be scored from its cell.
+enum Slot {
+    Known(Arc<Leaf>),
+    Fresh(Path, Arc<Cell>),
 }
 
 /// The score of one piece: what the objective adds up.
@@ -305,7 +312,7 @@ impl Memo {
     /// remembered) where not; with their meshes when `with_meshes`.
     pub fn leaves<S>(&self, job: &Job<'_, S>, with_meshes: bool) -> Result<Leaves, SplitError>
     where
-        S: Fn(&Mesh) -> PieceScore,
+        S: Fn(&Mesh) -> PieceScore + Sync,
     {
         let paths = leaf_paths(job.planes);
         self.counters
@@ -317,36 +324,59 @@ impl Memo {
         // Cells made or fetched in this evaluation: a cell shared by two leaves is split
         // once, however small the cache.
         let mut local: HashMap<Path, Arc<Cell>> = HashMap::new();
-        let mut effective = vec![false; job.planes.len()];
-        let mut leaves = Vec::with_capacity(paths.len());
         let mut meshes = with_meshes.then(Vec::new);
+        // First the cells, in order (a cell's split needs its parent's); the leaves met
+        // before are taken as they are.
+        let mut slots = Vec::with_capacity(paths.len());
         for indexed in &paths {
             let path: Path = indexed
                 .iter()
                 .map(|&(i, positive)| Step::new(&job.planes[i], positive))
                 .collect();
             let known = self.leaves.get(&path);
-            let leaf = match (known, with_meshes) {
-                (Some(leaf), false) => leaf,
+            let slot = match (known, with_meshes) {
+                (Some(leaf), false) => Slot::Known(leaf),
                 (known, _) => {
                     let cell = self.cell(job, indexed, &path, &mut local)?;
                     if let Some(out) = &mut meshes {
                         out.push(retagged(&cell.meshes, indexed));
                     }
-                    known.unwrap_or_else(|| {
-                        self.counters.leaves_scored.fetch_add(1, Relaxed);
-                        let leaf = Arc::new(Leaf {
-                            cuts: cell.cuts.clone(),
-                            pieces: cell
-                                .meshes
-                                .iter()
-                                .zip(&cell.keys)
-                                .map(|(m, key)| self.piece(key, m, &job.score))
-                                .collect(),
-                        });
-                        self.leaves.insert(path, leaf.clone());
-                        leaf
-                    })
+                    match known {
+                        Some(leaf) => Slot::Known(leaf),
+                        None => Slot::Fresh(path, cell),
+                    }
+                }
+            };
+            slots.push(slot);
+        }
+        // Then every new piece's score at once: scored leaf by leaf, the two halves of
+        // a one-cut genome ran one after the other, and a generation of a few genomes
+        // left a thread idle while the other finished its last.
+        let scores: Vec<Vec<PieceScore>> = slots
+            .par_iter()
+            .map(|slot| match slot {
+                Slot::Known(_) => Vec::new(),
+                Slot::Fresh(_, cell) => cell
+                    .meshes
+                    .par_iter()
+                    .zip(&cell.keys)
+                    .map(|(m, key)| self.piece(key, m, &job.score))
+                    .collect(),
+            })
+            .collect();
+        let mut effective = vec![false; job.planes.len()];
+        let mut leaves = Vec::with_capacity(paths.len());
+        for ((slot, pieces), indexed) in slots.into_iter().zip(scores).zip(&paths) {
+            let leaf = match slot {
+                Slot::Known(leaf) => leaf,
+                Slot::Fresh(path, cell) => {
+                    self.counters.leaves_scored.fetch_add(1, Relaxed);
+                    let leaf = Arc::new(Leaf {
+                        cuts: cell.cuts.clone(),
+                        pieces,
+                    });
+                    self.leaves.insert(path, leaf.clone());
+                    leaf
                 }
             };
             for (&(i, _), &cut) in indexed.iter().zip(&leaf.cuts) {
