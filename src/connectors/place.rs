@@ -410,6 +410,7 @@ impl Planner<'_> {
     /// Whether hole `h` (opening at `at`, along `dir`) has the minimum wall all round
     /// in `piece`: material along the axis past its end, every surface point and every
     /// hole planned before at least the wall away.
+    ///
     /// `piece`'s surface for `cut` must have been built (see [`Self::joint`]).
     fn has_room(&self, piece: usize, cut: usize, at: DVec3, dir: DVec3, h: &Hole) -> bool {
         debug_assert!(

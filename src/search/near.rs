@@ -175,8 +175,8 @@ impl Band {
     fn pieces(&self, objective: &Objective, genome: &CutGenome) -> Option<[PieceScore; 2]> {
         let plane = cut_plane(&genome[0], objective.frame());
         let [neg, pos] = split_tracked(&self.mesh, &plane, 0, objective.snap()).ok()??;
-        // Both at once: a batch is a few dozen candidates on two threads, and the
-        // thread that finishes its last candidate first would otherwise wait idle.
+        // Both at once: a polish's generation is eight candidates on two threads, and
+        // the thread that finishes its last candidate first would otherwise wait idle.
         let (neg, pos) = rayon::join(
             || self.piece(objective, &self.sides[0], neg),
             || self.piece(objective, &self.sides[1], pos),
