@@ -345,19 +345,3 @@ fn find_all<'a>(haystack: &'a [u8], needle: &'a [u8]) -> impl Iterator<Item = us
         .filter(move |(_, w)| *w == needle)
         .map(|(k, _)| k)
 }
-
-proptest::proptest! {
-    /// The package's numbers read as `Display` writes them, for any value: whole, tiny,
-    /// huge, negative zero, not finite.
-    #[test]
-    fn numbers_are_spelled_as_display_spells_them(
-        bits in proptest::prelude::any::<u64>(),
-        mm in -1e4f64..1e4,
-    ) {
-        for x in [f64::from_bits(bits), mm, mm.round(), mm * 1e-7, mm * 1e17, -0.0] {
-            let mut out = Vec::new();
-            super::write::push_decimal(&mut out, x);
-            proptest::prop_assert_eq!(String::from_utf8(out).unwrap(), format!("{x}"));
-        }
-    }
-}

@@ -78,35 +78,16 @@ fn write_model(out: &mut impl Write, objects: &[Placed<'_>]) -> io::Result<()> {
             escape(o.name)
         )?;
         writeln!(out, "   <mesh>\n    <vertices>")?;
-        // Line by line into a buffer: `write!` took most of the package's time on a
-        // large model, in its formatting machinery more than in the numbers.
-        let mut line = Vec::with_capacity(128);
         for v in o.mesh.vertices() {
-            line.clear();
-            for (name, x) in [
-                (&b"     <vertex x=\""[..], v.x),
-                (b"\" y=\"", v.y),
-                (b"\" z=\"", v.z),
-            ] {
-                line.extend_from_slice(name);
-                push_decimal(&mut line, x);
-            }
-            line.extend_from_slice(b"\"/>\n");
-            out.write_all(&line)?;
+            writeln!(
+                out,
+                "     <vertex x=\"{}\" y=\"{}\" z=\"{}\"/>",
+                v.x, v.y, v.z
+            )?;
         }
         writeln!(out, "    </vertices>\n    <triangles>")?;
-        let mut digits = itoa::Buffer::new();
-        for corners in o.mesh.faces() {
-            line.clear();
-            for (name, i) in [&b"     <triangle v1=\""[..], b"\" v2=\"", b"\" v3=\""]
-                .into_iter()
-                .zip(corners)
-            {
-                line.extend_from_slice(name);
-                line.extend_from_slice(digits.format(*i).as_bytes());
-            }
-            line.extend_from_slice(b"\"/>\n");
-            out.write_all(&line)?;
+        for [a, b, c] in o.mesh.faces() {
+            writeln!(out, "     <triangle v1=\"{a}\" v2=\"{b}\" v3=\"{c}\"/>")?;
         }
         writeln!(out, "    </triangles>\n   </mesh>\n  </object>")?;
     }
@@ -133,23 +114,6 @@ fn write_model(out: &mut impl Write, objects: &[Placed<'_>]) -> io::Result<()> {
         )?;
     }
     writeln!(out, " </build>\n</model>")
-}
-
-/// Appends `x` as `Display` spells it: ryu's digits are the same (the shortest that read
-/// back as `x`), and it is several times faster; only its spelling of whole numbers
-/// (`3.0`) and its exponents for the very large and small differ, and an exponent is
-/// left to `Display`.
-pub(super) fn push_decimal(out: &mut Vec<u8>, x: f64) {
-    if x.is_finite() {
-        let mut buf = ryu::Buffer::new();
-        let text = buf.format_finite(x);
-        if !text.contains('e') {
-            out.extend_from_slice(text.strip_suffix(".0").unwrap_or(text).as_bytes());
-            return;
-        }
-    }
-    // Writing to a Vec cannot fail.
-    let _ = write!(out, "{x}");
 }
 
 /// `text` safe inside an XML attribute.
