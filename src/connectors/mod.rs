@@ -186,8 +186,14 @@ pub struct DrillError {
 /// Distance from `p` to the segment `a`–`b`.
 fn segment_distance(p: DVec3, a: DVec3, b: DVec3) -> f64 {
     let ab = b - a;
-    let t = ((p - a).dot(ab) / ab.length_squared().max(f64::MIN_POSITIVE)).clamp(0.0, 1.0);
-    p.distance(a + ab * t)
+    p.distance(nearest_on_segment(p, a, ab, ab.length_squared()))
+}
+
+/// The point of the segment from `a` along `ab` (of squared length `length_squared`)
+/// nearest `p`.
+fn nearest_on_segment(p: DVec3, a: DVec3, ab: DVec3, length_squared: f64) -> DVec3 {
+    let t = ((p - a).dot(ab) / length_squared.max(f64::MIN_POSITIVE)).clamp(0.0, 1.0);
+    a + ab * t
 }
 
 /// Places connectors in every joint of `pieces` (closed meshes in the model's frame,

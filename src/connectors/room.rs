@@ -11,6 +11,7 @@ use std::cell::RefCell;
 
 use glam::DVec3;
 
+use super::nearest_on_segment;
 use crate::mesh::{FaceOrigin, Mesh};
 
 /// Marks an empty slot of the edge table.
@@ -275,8 +276,7 @@ fn group_by_island(
 fn clearance_squared(p: DVec3, segments: &[(DVec3, DVec3, f64)], enough: f64) -> f64 {
     let mut nearest = f64::INFINITY;
     for &(a, ab, length_squared) in segments {
-        let t = ((p - a).dot(ab) / length_squared.max(f64::MIN_POSITIVE)).clamp(0.0, 1.0);
-        nearest = nearest.min((p - (a + ab * t)).length_squared());
+        nearest = nearest.min(p.distance_squared(nearest_on_segment(p, a, ab, length_squared)));
         if nearest <= enough {
             break;
         }
