@@ -18,7 +18,7 @@ use glam::{DVec2, DVec3};
 use parry3d_f64::transformation::{ConvexHullError, try_convex_hull};
 
 use super::error::PoseError;
-use super::quickhull::convex_hull;
+use super::quickhull::{Seed, convex_hull, extend_hull};
 
 /// How far (relative to the bounding-box diagonal) a hull vertex may lie from a facet's
 /// plane and still belong to it.
@@ -126,10 +126,65 @@ pub(crate) fn hull_facets(points: &[DVec3]) -> Result<HullFacets, PoseError> {
 
 /// The corners of the convex hull of `points`: fewer points with the same hull (all of
 /// them when the hull cannot be built, as for flat input).
-pub(crate) fn hull_corners(points: &[DVec3]) -> Vec<DVec3> {
+fn hull_corners(points: &[DVec3]) -> Vec<DVec3> {
     match points.len() >= 4 {
         true => joggled_hull(points).map_or_else(|_| points.to_vec(), |(corners, ..)| corners),
         false => points.to_vec(),
+    }
+}
+
+/// A hull built once and grown by other points many times: the polish's band adds each
+/// candidate's cut part to the hull of what lies beyond every plane of its batch
+/// (`search::near`). Growing it adds only the points that change it, where building
+/// afresh would find all of the seed's corners again.
+#[derive(Clone, Debug)]
+pub(crate) struct HullSeed {
+    /// The hull's corners (as [`hull_corners`] gives them).
+    corners: Vec<DVec3>,
+    /// The same hull on the joggled corners, with how they were moved and the first
+    /// jitter index their joggle left unused; `None` where our quickhull refused them.
+    grown: Option<(Seed, Joggle, u64)>,
+}
+
+impl HullSeed {
+    /// The hull of `points`, whose later additions are expected to lie along `toward`
+    /// (a hint for where to look first).
+    pub(crate) fn new(points: &[DVec3], toward: DVec3) -> HullSeed {
+        let joggle = Joggle::of(points);
+        let moved = joggle.moved(points, 0);
+        let (mut tris, mut adj) = (Vec::new(), Vec::new());
+        if points.len() >= 4 && convex_hull(&moved, &mut tris, &mut adj) {
+            // The same numbering twice: both follow the triangles' first use.
+            let moved_corners = renumbered(&moved, &mut tris.clone());
+            let corners = renumbered(points, &mut tris);
+            if let Some(seed) = Seed::new(moved_corners, &tris, &adj, toward) {
+                return HullSeed {
+                    corners,
+                    grown: Some((seed, joggle, points.len() as u64)),
+                };
+            }
+        }
+        HullSeed {
+            corners: hull_corners(points),
+            grown: None,
+        }
+    }
+
+    /// [`hull_facets`] of the seed's corners and `more`, grown from the seed (built
+    /// afresh where that cannot be done).
+    pub(crate) fn grown_facets(&self, more: &[DVec3]) -> Result<HullFacets, PoseError> {
+        let mut all = self.corners.clone();
+        all.extend_from_slice(more);
+        let Some((seed, joggle, next_jitter)) = &self.grown else {
+            return hull_facets(&all);
+        };
+        let moved = joggle.moved(more, *next_jitter);
+        let (mut tris, mut adj) = (Vec::new(), Vec::new());
+        if !extend_hull(seed, &moved, &mut tris, &mut adj) {
+            return hull_facets(&all);
+        }
+        let vertices = renumbered(&all, &mut tris);
+        merge_facets((vertices, tris, adj))
     }
 }
 
@@ -296,26 +351,31 @@ type Hull = (Vec<DVec3>, Vec<[u32; 3]>, Vec<[u32; 3]>);
 /// with the original points (see [`JOGGLE_REL`]): our quickhull (see `quickhull.rs`),
 /// or parry's where ours refuses the input (flat, or too close to degenerate).
 fn joggled_hull(points: &[DVec3]) -> Result<Hull, PoseError> {
-    let moved = joggled(points);
+    let moved = Joggle::of(points).moved(points, 0);
     let (mut tris, mut adj) = (Vec::new(), Vec::new());
     if convex_hull(&moved, &mut tris, &mut adj) {
-        // Hull vertices in order of first use, renumbered.
-        let mut local = vec![NONE; points.len()];
-        // A closed triangulated sphere has about half as many vertices as triangles.
-        let mut vertices = Vec::with_capacity(tris.len() / 2 + 2);
-        for t in &mut tris {
-            for i in t.iter_mut() {
-                let slot = &mut local[*i as usize];
-                if *slot == NONE {
-                    *slot = vertices.len() as u32;
-                    vertices.push(points[*i as usize]);
-                }
-                *i = *slot;
-            }
-        }
+        let vertices = renumbered(points, &mut tris);
         return Ok((vertices, tris, adj));
     }
     parry_joggled_hull(points, &moved)
+}
+
+/// The points `tris` use, in order of first use, with `tris` renumbered to them.
+fn renumbered(points: &[DVec3], tris: &mut [[u32; 3]]) -> Vec<DVec3> {
+    let mut local = vec![NONE; points.len()];
+    // A closed triangulated sphere has about half as many vertices as triangles.
+    let mut vertices = Vec::with_capacity(tris.len() / 2 + 2);
+    for t in tris {
+        for i in t.iter_mut() {
+            let slot = &mut local[*i as usize];
+            if *slot == NONE {
+                *slot = vertices.len() as u32;
+                vertices.push(points[*i as usize]);
+            }
+            *i = *slot;
+        }
+    }
+    vertices
 }
 
 /// parry's hull of the joggled points.
@@ -325,21 +385,37 @@ fn parry_joggled_hull(points: &[DVec3], moved: &[DVec3]) -> Result<Hull, PoseErr
     Ok((vertices, tris, adj))
 }
 
-/// Each point moved by a tiny pseudo-random offset (see [`JOGGLE_REL`]).
-fn joggled(points: &[DVec3]) -> Vec<DVec3> {
-    let (lo, hi) = points
-        .iter()
-        .fold((DVec3::INFINITY, DVec3::NEG_INFINITY), |(lo, hi), v| {
-            (lo.min(*v), hi.max(*v))
-        });
-    let step = JOGGLE_REL * (hi - lo).length();
-    // Centred, so distances to hull planes round relative to the size, not the position.
-    let centre = (lo + hi) * 0.5;
-    points
-        .iter()
-        .enumerate()
-        .map(|(i, &p)| (p - centre) + step * jitter(i as u64))
-        .collect()
+/// How points are moved by a tiny pseudo-random offset (see [`JOGGLE_REL`]).
+#[derive(Clone, Copy, Debug)]
+struct Joggle {
+    /// Subtracted first, so that distances to hull planes round relative to the size,
+    /// not the position.
+    centre: DVec3,
+    step: f64,
+}
+
+impl Joggle {
+    /// The joggle for `points`: centred on their box, sized by its diagonal.
+    fn of(points: &[DVec3]) -> Joggle {
+        let (lo, hi) = points
+            .iter()
+            .fold((DVec3::INFINITY, DVec3::NEG_INFINITY), |(lo, hi), v| {
+                (lo.min(*v), hi.max(*v))
+            });
+        Joggle {
+            centre: (lo + hi) * 0.5,
+            step: JOGGLE_REL * (hi - lo).length(),
+        }
+    }
+
+    /// `points` moved, the first by jitter number `first`, the next by the next.
+    fn moved(&self, points: &[DVec3], first: u64) -> Vec<DVec3> {
+        points
+            .iter()
+            .zip(first..)
+            .map(|(&p, i)| (p - self.centre) + self.step * jitter(i))
+            .collect()
+    }
 }
 
 /// parry's hull of the `moved` points, answered with the original `points`.
@@ -501,7 +577,8 @@ mod tests {
 
     /// The facets of `points` from parry's hull, as before the quickhull.
     fn parry_facets(points: &[DVec3]) -> HullFacets {
-        merge_facets(parry_joggled_hull(points, &joggled(points)).unwrap()).unwrap()
+        merge_facets(parry_joggled_hull(points, &Joggle::of(points).moved(points, 0)).unwrap())
+            .unwrap()
     }
 
     /// Every facet of `a` matches one of `b` (normal, offset, area, corners), one to one.
@@ -576,6 +653,73 @@ mod tests {
                 let theirs = parry_facets(piece.vertices());
                 assert_same_facets(&ours, &theirs, &format!("{name} piece {k}"));
             }
+        }
+    }
+
+    /// Growing a hull gives the facets of one built afresh: points beyond one plane
+    /// grown onto the hull of those before it (as the polish's band grows a side's
+    /// hull), points inside it among them, and coplanar points on both.
+    #[test]
+    fn a_grown_hull_has_the_facets_of_one_built_afresh() {
+        let mut clouds: Vec<(String, Vec<DVec3>)> = Vec::new();
+        for name in ["sphere", "t_shape", "torus"] {
+            let Some(m) = synthetic_solid(name) else {
+                return;
+            };
+            clouds.push((name.to_string(), m.vertices().to_vec()));
+        }
+        if let Some(m) = load("decimated/bunny_10pct.stl") {
+            let m = crate::mesh::into_solid(m).unwrap();
+            for (k, piece) in halves(&m).iter().enumerate() {
+                clouds.push((format!("bunny piece {k}"), piece.vertices().to_vec()));
+            }
+        }
+        let mut grid = Vec::new();
+        for x in 0..6 {
+            for y in 0..6 {
+                for z in 0..6 {
+                    grid.push(DVec3::new(x as f64, y as f64 * 0.7, z as f64 * 1.3));
+                }
+            }
+        }
+        clouds.push(("grid".to_string(), grid));
+        for (name, cloud) in &clouds {
+            let (lo, hi) = cloud
+                .iter()
+                .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), p| {
+                    (lo.min(p.z), hi.max(p.z))
+                });
+            let cut = lo + 0.6 * (hi - lo);
+            let (seed, more): (Vec<DVec3>, Vec<DVec3>) = cloud.iter().partition(|p| p.z < cut);
+            let grown = HullSeed::new(&seed, DVec3::Z);
+            assert!(
+                grown.grown.is_some(),
+                "{name}: our quickhull refused the seed"
+            );
+            // Some of the seed's own points again: inside its hull, or on it.
+            let mut more = more;
+            more.extend(seed.iter().step_by(7));
+            let mut all = seed.clone();
+            all.extend_from_slice(&more);
+            let afresh = hull_facets(&all).unwrap();
+            assert_same_facets(&grown.grown_facets(&more).unwrap(), &afresh, name);
+        }
+        // A flat seed (as thin as the joggle), and one too small to have a hull, which
+        // is built afresh with what comes.
+        let flat: Vec<DVec3> = (0..20)
+            .map(|i| DVec3::new(f64::from(i % 5), f64::from(i / 5), 0.0))
+            .collect();
+        let top = [DVec3::new(1.0, 1.0, 2.0), DVec3::new(3.0, 2.0, 1.0)];
+        for (seed, grows) in [(&flat[..], true), (&flat[..3], false)] {
+            let grown = HullSeed::new(seed, DVec3::Z);
+            assert_eq!(grown.grown.is_some(), grows);
+            let mut all = grown.corners.clone();
+            all.extend_from_slice(&top);
+            assert_same_facets(
+                &grown.grown_facets(&top).unwrap(),
+                &hull_facets(&all).unwrap(),
+                "flat seed",
+            );
         }
     }
 

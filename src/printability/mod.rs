@@ -11,10 +11,10 @@ mod pose;
 mod quickhull;
 
 pub use error::PoseError;
-pub(crate) use hull::hull_corners;
+pub(crate) use hull::HullSeed;
 pub(crate) use overhang::Parts;
 pub use overhang::{
     Overhang, OverhangEvaluator, OverhangOptions, overhang_area, overhanging_faces,
 };
-pub(crate) use pose::best_pose_of;
+pub(crate) use pose::best_pose_on;
 pub use pose::{Pose, PoseMode, PoseOptions, best_pose, place_on_bed};

@@ -139,20 +139,19 @@ pub fn best_pose(mesh: &Mesh, opts: &PoseOptions) -> Result<Pose, PoseError> {
     Ok(search(&eval, &hull, com, opts))
 }
 
-/// [`best_pose`] of a solid known by parts: the overhang of its faces, points whose
-/// hull is its hull, and its centre of mass, which must be that of a solid (not of a
-/// flat or open surface, for which [`best_pose`] falls back to the surface's centre).
-pub(crate) fn best_pose_of(
+/// [`best_pose`] of a solid known by parts: the overhang of its faces, its hull, and
+/// its centre of mass, which must be that of a solid (not of a flat or open surface,
+/// for which [`best_pose`] falls back to the surface's centre).
+pub(crate) fn best_pose_on(
     overhang: &impl OverhangQuery,
-    hull_points: &[DVec3],
+    hull: &HullFacets,
     centre_of_mass: DVec3,
     opts: &PoseOptions,
 ) -> Result<Pose, PoseError> {
     if overhang.face_count() == 0 {
         return Err(PoseError::Empty);
     }
-    let hull = hull_facets(hull_points)?;
-    Ok(search(overhang, &hull, centre_of_mass, opts))
+    Ok(search(overhang, hull, centre_of_mass, opts))
 }
 
 fn search<E: OverhangQuery>(eval: &E, hull: &HullFacets, com: DVec3, opts: &PoseOptions) -> Pose {

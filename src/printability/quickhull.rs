@@ -49,6 +49,8 @@ struct Scratch {
     horizon: Vec<(u32, u32, u32)>,
     /// Per point: the new face whose horizon edge starts there.
     start_of: Vec<u32>,
+    /// A grown hull's points: the seed's and the added ones.
+    points: Vec<DVec3>,
 }
 
 thread_local! {
@@ -72,18 +74,140 @@ pub(crate) fn convex_hull(
     SCRATCH.with(|s| s.borrow_mut().build(points, tris, adj))
 }
 
+/// A finished hull kept to be grown by more points (see [`extend_hull`]): its
+/// vertices and its triangles with their planes.
+#[derive(Clone, Debug)]
+pub(crate) struct Seed {
+    points: Vec<DVec3>,
+    faces: Vec<Face>,
+}
+
+impl Seed {
+    /// The hull [`convex_hull`] gave as `tris` and `adj` over `points` (its vertices,
+    /// renumbered), kept with the triangles facing most along `toward` first: the ones
+    /// the points added later are expected to see, tried first when they are placed.
+    /// `None` if a triangle has no normal.
+    pub(crate) fn new(
+        points: Vec<DVec3>,
+        tris: &[[u32; 3]],
+        adj: &[[u32; 3]],
+        toward: DVec3,
+    ) -> Option<Seed> {
+        let mut faces = Vec::with_capacity(tris.len());
+        for (&v, &a) in tris.iter().zip(adj) {
+            let face = face(&points, v)?;
+            faces.push(Face { adj: a, ..face });
+        }
+        let mut order: Vec<u32> = (0..faces.len() as u32).collect();
+        order.sort_by(|&a, &b| {
+            let key = |f: u32| faces[f as usize].n.dot(toward);
+            key(b).total_cmp(&key(a)).then(a.cmp(&b))
+        });
+        let mut rank = vec![NONE; faces.len()];
+        for (r, &f) in order.iter().enumerate() {
+            rank[f as usize] = r as u32;
+        }
+        let faces = order
+            .iter()
+            .map(|&f| {
+                let face = faces[f as usize];
+                Face {
+                    adj: face.adj.map(|g| rank[g as usize]),
+                    ..face
+                }
+            })
+            .collect();
+        Some(Seed { points, faces })
+    }
+}
+
+/// The convex hull of `seed`'s vertices and `more`, as [`convex_hull`] gives it, with
+/// the seed's vertices numbered first and `more` after them. Cheaper than building it
+/// afresh when `more` changes the seed's hull in few places. Returns `false` when
+/// rounding made the input too close to degenerate.
+pub(crate) fn extend_hull(
+    seed: &Seed,
+    more: &[DVec3],
+    tris: &mut Vec<[u32; 3]>,
+    adj: &mut Vec<[u32; 3]>,
+) -> bool {
+    tris.clear();
+    adj.clear();
+    if seed.points.len() + more.len() >= NONE as usize {
+        return false;
+    }
+    SCRATCH.with(|s| s.borrow_mut().extend(seed, more, tris, adj))
+}
+
+/// A face through `v` (without neighbours or outside points), if it has a normal.
+// Inlined: once per new face, sixteen million times per search of the full bunny,
+// where the call cost a sixth of its instructions.
+#[inline(always)]
+fn face(p: &[DVec3], v: [u32; 3]) -> Option<Face> {
+    let [a, b, c] = v.map(|i| p[i as usize]);
+    let cross = (b - a).cross(c - a);
+    let len = cross.length();
+    if !(len > 0.0 && len.is_finite()) {
+        return None;
+    }
+    let n = cross / len;
+    Some(Face {
+        v,
+        n,
+        d: n.dot(a),
+        adj: [NONE; 3],
+        outside: NONE,
+        far: NONE,
+        far_dist: 0.0,
+        alive: true,
+    })
+}
+
+/// Rounding of a distance `n · q − d`: a few ulps of the largest coordinate.
+fn rounding<'a>(points: impl IntoIterator<Item = &'a DVec3>) -> f64 {
+    let max_abs = points
+        .into_iter()
+        .fold(0.0f64, |m, q| m.max(q.abs().max_element()));
+    8.0 * f64::EPSILON * max_abs
+}
+
 impl Scratch {
-    fn build(&mut self, p: &[DVec3], tris: &mut Vec<[u32; 3]>, adj: &mut Vec<[u32; 3]>) -> bool {
+    /// Working memory cleared for a hull of `points` points.
+    fn reset(&mut self, points: usize) {
         self.faces.clear();
         self.seen.clear();
         self.next.clear();
-        self.next.resize(p.len(), NONE);
+        self.next.resize(points, NONE);
         self.start_of.clear();
-        self.start_of.resize(p.len(), NONE);
+        self.start_of.resize(points, NONE);
+    }
 
-        // Rounding of a distance `n · q − d`: a few ulps of the largest coordinate.
-        let max_abs = p.iter().fold(0.0f64, |m, q| m.max(q.abs().max_element()));
-        let eps = 8.0 * f64::EPSILON * max_abs;
+    fn extend(
+        &mut self,
+        seed: &Seed,
+        more: &[DVec3],
+        tris: &mut Vec<[u32; 3]>,
+        adj: &mut Vec<[u32; 3]>,
+    ) -> bool {
+        let mut p = std::mem::take(&mut self.points);
+        p.clear();
+        p.extend_from_slice(&seed.points);
+        p.extend_from_slice(more);
+        self.reset(p.len());
+        let eps = rounding(&p);
+        self.faces.extend_from_slice(&seed.faces);
+        self.seen.resize(seed.faces.len(), (NONE, false));
+        for (i, &q) in p.iter().enumerate().skip(seed.points.len()) {
+            assign_to(&mut self.faces, &mut self.next, q, i as u32, eps);
+        }
+        let ok = self.grow(&p, eps, tris, adj);
+        self.points = p;
+        ok
+    }
+
+    fn build(&mut self, p: &[DVec3], tris: &mut Vec<[u32; 3]>, adj: &mut Vec<[u32; 3]>) -> bool {
+        self.reset(p.len());
+        let eps = rounding(p);
         let Some([a, b, c, d]) = initial_simplex(p, eps) else {
             return false;
         };
@@ -114,7 +238,18 @@ impl Scratch {
                 assign_to(&mut self.faces[..4], &mut self.next, p[i as usize], i, eps);
             }
         }
+        self.grow(p, eps, tris, adj)
+    }
 
+    /// Adds the outside points of the faces to the hull until none is left, then writes
+    /// the hull out.
+    fn grow(
+        &mut self,
+        p: &[DVec3],
+        eps: f64,
+        tris: &mut Vec<[u32; 3]>,
+        adj: &mut Vec<[u32; 3]>,
+    ) -> bool {
         // Every iteration takes one point out of the outside sets for good, so the loop
         // ends; faces before `cursor` are dead or have empty outside sets (points only
         // ever move to faces made after them).
@@ -149,27 +284,12 @@ impl Scratch {
     }
 
     /// Appends the face `v` with its plane; `false` if it has no normal.
-    // Inlined: once per new face, sixteen million times per search of the full bunny,
-    // where the call cost a sixth of its instructions.
     #[inline(always)]
     fn push_face(&mut self, p: &[DVec3], v: [u32; 3]) -> bool {
-        let [a, b, c] = v.map(|i| p[i as usize]);
-        let cross = (b - a).cross(c - a);
-        let len = cross.length();
-        if !(len > 0.0 && len.is_finite()) {
+        let Some(face) = face(p, v) else {
             return false;
-        }
-        let n = cross / len;
-        self.faces.push(Face {
-            v,
-            n,
-            d: n.dot(a),
-            adj: [NONE; 3],
-            outside: NONE,
-            far: NONE,
-            far_dist: 0.0,
-            alive: true,
-        });
+        };
+        self.faces.push(face);
         self.seen.push((NONE, false));
         true
     }
@@ -428,6 +548,60 @@ mod tests {
         assert!(convex_hull(&pts, &mut tris, &mut Vec::new()));
         assert_closed(&tris);
         assert_eq!(tris.len(), 2 * pts.len() - 4);
+    }
+
+    /// A triangle as its corners, turned to start at the least: the same triangle
+    /// whatever its numbering.
+    fn corners(p: &[DVec3], t: [u32; 3]) -> [[u64; 3]; 3] {
+        let c = t.map(|i| p[i as usize].to_array().map(f64::to_bits));
+        let k = (0..3).min_by_key(|&k| c[k]).unwrap();
+        [c[k], c[(k + 1) % 3], c[(k + 2) % 3]]
+    }
+
+    /// Points beyond a plane added to the hull of those before it (some of which come
+    /// again, inside it or on it) give the hull built afresh, triangle for triangle:
+    /// in general position the hull's triangulation is unique.
+    #[test]
+    fn a_grown_hull_is_the_hull_built_afresh() {
+        let pts = pseudo_random(1500);
+        let (before, mut beyond): (Vec<DVec3>, Vec<DVec3>) =
+            pts.iter().partition(|p| p.x + 0.3 * p.y < 0.2);
+        beyond.extend(before.iter().step_by(5));
+        let (mut tris, mut adj) = (Vec::new(), Vec::new());
+        assert!(convex_hull(&before, &mut tris, &mut adj));
+        // The seed's vertices, renumbered in order of first use.
+        let mut local = vec![NONE; before.len()];
+        let mut vertices = Vec::new();
+        for t in &mut tris {
+            for i in t.iter_mut() {
+                if local[*i as usize] == NONE {
+                    local[*i as usize] = vertices.len() as u32;
+                    vertices.push(before[*i as usize]);
+                }
+                *i = local[*i as usize];
+            }
+        }
+        let seed = Seed::new(vertices.clone(), &tris, &adj, DVec3::X).unwrap();
+        let (mut grown, mut grown_adj) = (Vec::new(), Vec::new());
+        assert!(extend_hull(&seed, &beyond, &mut grown, &mut grown_adj));
+        assert_closed(&grown);
+        let all: Vec<DVec3> = vertices.iter().chain(&beyond).copied().collect();
+        for (t, tri) in grown.iter().enumerate() {
+            for k in 0..3 {
+                let other = grown[grown_adj[t][k] as usize];
+                let (a, b) = (tri[k], tri[(k + 1) % 3]);
+                assert!((0..3).any(|j| other[j] == b && other[(j + 1) % 3] == a));
+            }
+        }
+        let mut afresh = Vec::new();
+        let mut whole = before.clone();
+        whole.extend_from_slice(&beyond);
+        assert!(convex_hull(&whole, &mut afresh, &mut Vec::new()));
+        let mut a: Vec<_> = grown.iter().map(|&t| corners(&all, t)).collect();
+        let mut b: Vec<_> = afresh.iter().map(|&t| corners(&whole, t)).collect();
+        a.sort_unstable();
+        b.sort_unstable();
+        assert_eq!(a, b);
     }
 
     #[test]

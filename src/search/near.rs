@@ -23,7 +23,7 @@ use rayon::prelude::*;
 
 use crate::connectors::joint_shortfall;
 use crate::mesh::{FaceOrigin, Mesh, Plane, Sets, TrackedHalf, split_tracked};
-use crate::printability::{OverhangEvaluator, Parts, best_pose_of, hull_corners};
+use crate::printability::{HullSeed, OverhangEvaluator, Parts, best_pose_on};
 
 use super::fitness::Fitness;
 use super::front::{Archive, Solution};
@@ -80,8 +80,8 @@ struct Band {
 /// The faces of one side that every plane of the batch leaves wholly on that side.
 struct Side {
     overhang: OverhangEvaluator,
-    /// The corners of their hull.
-    corners: Vec<DVec3>,
+    /// Their hull, grown by each candidate's part of the band.
+    hull: HullSeed,
     /// Six times their signed volume, and its first moment, about the band's origin.
     six_volume: f64,
     moment: DVec3,
@@ -146,8 +146,10 @@ impl Band {
         }
         let origin = objective.frame().center();
         let opts = &objective.config().pose.overhang;
-        let side = |faces: &[usize]| Side::new(mesh, faces, &shared, origin, opts);
-        let (neg, pos) = rayon::join(|| side(&neg), || side(&pos));
+        // Each side's hull is grown by points between it and the planes.
+        let toward = planes[0].normal;
+        let side = |faces: &[usize], toward| Side::new(mesh, faces, &shared, origin, opts, toward);
+        let (neg, pos) = rayon::join(|| side(&neg, toward), || side(&pos, -toward));
         let (band_mesh, sources) = submesh(mesh, &band, &[]);
         Some(Band {
             mesh: band_mesh,
@@ -229,21 +231,22 @@ impl Band {
         let centre = self.origin + moment / (4.0 * six_volume);
 
         let enclosed = half.enclosed_vertices();
-        let mut points = side.corners.clone();
-        points.extend(
-            half.vertices()
-                .iter()
-                .enumerate()
-                .filter(|&(j, _)| !enclosed.is_some_and(|e| e[j]))
-                .filter(|&(j, _)| {
-                    let v = original(j);
-                    v == NONE || side.component[v as usize] == NONE
-                })
-                .map(|(_, &p)| p),
-        );
+        let points: Vec<DVec3> = half
+            .vertices()
+            .iter()
+            .enumerate()
+            .filter(|&(j, _)| !enclosed.is_some_and(|e| e[j]))
+            .filter(|&(j, _)| {
+                let v = original(j);
+                v == NONE || side.component[v as usize] == NONE
+            })
+            .map(|(_, &p)| p)
+            .collect();
         let opts = &objective.config().pose;
         let own = OverhangEvaluator::new(&half, &opts.overhang);
-        let pose = best_pose_of(&Parts(&[&side.overhang, &own]), &points, centre, opts).ok();
+        let pose = side.hull.grown_facets(&points).ok().and_then(|hull| {
+            best_pose_on(&Parts(&[&side.overhang, &own]), &hull, centre, opts).ok()
+        });
         Some(PieceScore {
             volume_mm3,
             pose,
@@ -262,10 +265,11 @@ impl Side {
         shared: &[bool],
         origin: DVec3,
         opts: &crate::printability::OverhangOptions,
+        toward: DVec3,
     ) -> Side {
         let (part, sources) = submesh(mesh, faces, shared);
         let overhang = OverhangEvaluator::new(&part, opts);
-        let corners = hull_corners(overhang.hull_points());
+        let hull = HullSeed::new(overhang.hull_points(), toward);
         let (mut six_volume, mut moment) = (0.0, DVec3::ZERO);
         add_mass(&part, origin, &mut six_volume, &mut moment);
         let mut sets = Sets::new(part.vertices().len());
@@ -287,7 +291,7 @@ impl Side {
         }
         Side {
             overhang,
-            corners,
+            hull,
             six_volume,
             moment,
             component,
