@@ -6,7 +6,8 @@
 //!
 //! On the full bunny, a polish's candidates split 69,664 faces, of which the band
 //! holds 3–16 %; scored whole, the chosen solution's polish took 1.4 s of a 5 s run,
-//! and through the band 0.65 s.
+//! through the band 0.65 s, and with each side's hull grown by the candidates' points
+//! (`HullSeed`) rather than built again from its corners for each, about 0.5 s.
 //!
 //! The figures agree with [`Objective::evaluate`] up to rounding, not bit for bit (the
 //! areas are added part by part, the hull is built from other points). A candidate
