@@ -18,7 +18,7 @@ use glam::{DVec2, DVec3};
 use parry3d_f64::transformation::{ConvexHullError, try_convex_hull};
 
 use super::error::PoseError;
-use super::quickhull::{Seed, convex_hull, extend_hull};
+use super::quickhull::{Seed, convex_hull, extend_hull, first_use};
 
 /// How far (relative to the bounding-box diagonal) a hull vertex may lie from a facet's
 /// plane and still belong to it.
@@ -154,9 +154,9 @@ impl HullSeed {
         let moved = joggle.moved(points, 0);
         let (mut tris, mut adj) = (Vec::new(), Vec::new());
         if points.len() >= 4 && convex_hull(&moved, &mut tris, &mut adj) {
-            // The same numbering twice: both follow the triangles' first use.
-            let moved_corners = renumbered(&moved, &mut tris.clone());
-            let corners = renumbered(points, &mut tris);
+            let used = first_use(points.len(), &mut tris);
+            let corners = used.iter().map(|&i| points[i as usize]).collect();
+            let moved_corners = used.iter().map(|&i| moved[i as usize]).collect();
             if let Some(seed) = Seed::new(moved_corners, &tris, &adj, toward) {
                 return HullSeed {
                     corners,
@@ -362,20 +362,10 @@ fn joggled_hull(points: &[DVec3]) -> Result<Hull, PoseError> {
 
 /// The points `tris` use, in order of first use, with `tris` renumbered to them.
 fn renumbered(points: &[DVec3], tris: &mut [[u32; 3]]) -> Vec<DVec3> {
-    let mut local = vec![NONE; points.len()];
-    // A closed triangulated sphere has about half as many vertices as triangles.
-    let mut vertices = Vec::with_capacity(tris.len() / 2 + 2);
-    for t in tris {
-        for i in t.iter_mut() {
-            let slot = &mut local[*i as usize];
-            if *slot == NONE {
-                *slot = vertices.len() as u32;
-                vertices.push(points[*i as usize]);
-            }
-            *i = *slot;
-        }
-    }
-    vertices
+    first_use(points.len(), tris)
+        .iter()
+        .map(|&i| points[i as usize])
+        .collect()
 }
 
 /// parry's hull of the joggled points.

@@ -139,6 +139,25 @@ pub(crate) fn extend_hull(
     SCRATCH.with(|s| s.borrow_mut().extend(seed, more, tris, adj))
 }
 
+/// The indices of the points `tris` uses, in order of first use, with `tris`
+/// renumbered to positions in that list; `points` is how many there are.
+pub(crate) fn first_use(points: usize, tris: &mut [[u32; 3]]) -> Vec<u32> {
+    let mut local = vec![NONE; points];
+    // A closed triangulated sphere has about half as many vertices as triangles.
+    let mut used = Vec::with_capacity(tris.len() / 2 + 2);
+    for t in tris {
+        for i in t.iter_mut() {
+            let slot = &mut local[*i as usize];
+            if *slot == NONE {
+                *slot = used.len() as u32;
+                used.push(*i);
+            }
+            *i = *slot;
+        }
+    }
+    used
+}
+
 /// A face through `v` (without neighbours or outside points), if it has a normal.
 // Inlined: once per new face, sixteen million times per search of the full bunny,
 // where the call cost a sixth of its instructions.
@@ -570,17 +589,10 @@ mod tests {
         let (mut tris, mut adj) = (Vec::new(), Vec::new());
         assert!(convex_hull(&before, &mut tris, &mut adj));
         // The seed's vertices, renumbered in order of first use.
-        let mut local = vec![NONE; before.len()];
-        let mut vertices = Vec::new();
-        for t in &mut tris {
-            for i in t.iter_mut() {
-                if local[*i as usize] == NONE {
-                    local[*i as usize] = vertices.len() as u32;
-                    vertices.push(before[*i as usize]);
-                }
-                *i = local[*i as usize];
-            }
-        }
+        let vertices: Vec<DVec3> = first_use(before.len(), &mut tris)
+            .iter()
+            .map(|&i| before[i as usize])
+            .collect();
         let seed = Seed::new(vertices.clone(), &tris, &adj, DVec3::X).unwrap();
         let (mut grown, mut grown_adj) = (Vec::new(), Vec::new());
         assert!(extend_hull(&seed, &beyond, &mut grown, &mut grown_adj));
