@@ -12,6 +12,7 @@
 //! holes; spread by farthest-point choice over a grid of the island.
 
 use glam::DVec3;
+use rayon::prelude::*;
 
 use crate::mesh::{EngraveError, FaceOrigin, FlatRegion, Mesh, Plane, sink};
 
@@ -210,25 +211,33 @@ pub fn add_connectors(
         return Ok(Connectors::default());
     }
     let planned = place::plan(pieces, ups, cuts, options, critical_deg);
-    for (piece, mesh) in pieces.iter_mut().enumerate() {
-        for cut in 0..cuts.len() {
-            let recesses: Vec<_> = planned
-                .holes
-                .iter()
-                .filter(|h| h.piece == piece && h.cut == cut)
-                .map(|h| h.hole.recess.clone())
-                .collect();
-            if recesses.is_empty() {
-                continue;
+    // Each piece drilled on its own thread; the first failure in piece order is the
+    // one reported, as one after the other would.
+    let drilled: Vec<Result<(), DrillError>> = pieces
+        .par_iter_mut()
+        .enumerate()
+        .map(|(piece, mesh)| {
+            for cut in 0..cuts.len() {
+                let recesses: Vec<_> = planned
+                    .holes
+                    .iter()
+                    .filter(|h| h.piece == piece && h.cut == cut)
+                    .map(|h| h.hole.recess.clone())
+                    .collect();
+                if recesses.is_empty() {
+                    continue;
+                }
+                let region = FlatRegion::of_cut(mesh, cut as u32).ok_or(DrillError {
+                    piece,
+                    cut,
+                    source: EngraveError::OutsideRegion,
+                })?;
+                *mesh = sink(mesh, &region, &recesses, FaceOrigin::Hole(cut as u32))
+                    .map_err(|source| DrillError { piece, cut, source })?;
             }
-            let region = FlatRegion::of_cut(mesh, cut as u32).ok_or(DrillError {
-                piece,
-                cut,
-                source: EngraveError::OutsideRegion,
-            })?;
-            *mesh = sink(mesh, &region, &recesses, FaceOrigin::Hole(cut as u32))
-                .map_err(|source| DrillError { piece, cut, source })?;
-        }
-    }
+            Ok(())
+        })
+        .collect();
+    drilled.into_iter().collect::<Result<(), _>>()?;
     Ok(planned.connectors)
 }

@@ -5,6 +5,7 @@ use std::collections::HashMap;
 use glam::{DVec2, DVec3};
 use parry3d_f64::query::{PointQuery, Ray, RayCast};
 use parry3d_f64::shape::TriMesh;
+use rayon::prelude::*;
 
 use super::hole::{Hole, hole};
 use super::{
@@ -184,33 +185,37 @@ fn shared_spots(a: &Island, others: &[Island]) -> Vec<Shared> {
         ((hi.x - lo.x) / step).ceil() as usize,
         ((hi.y - lo.y) / step).ceil() as usize,
     );
-    let mut groups: Vec<Shared> = Vec::new();
-    for i in 0..nx {
-        for j in 0..ny {
-            let q = lo + DVec2::new((i as f64 + 0.5) * step, (j as f64 + 0.5) * step);
-            let ca = a.outline.clearance(q);
-            if ca <= 0.0 {
-                continue;
-            }
-            let p = a.outline.to_3d(q);
-            let Some((k, cb)) = others.iter().enumerate().find_map(|(k, b)| {
-                let cb = b.outline.clearance(b.outline.to_2d(p));
-                (cb > 0.0).then_some((k, cb))
-            }) else {
-                continue;
-            };
-            let spot = (p, ca.min(cb));
-            match groups.iter_mut().find(|g| g.other == k) {
-                Some(g) => {
-                    g.spots.push(spot);
-                    g.area_mm2 += step * step;
+    // The grid's rows in parallel (each point measures its distance to every edge of
+    // both outlines, the bulk of planning a joint), gathered in grid order.
+    let found: Vec<(usize, Spot)> = (0..nx)
+        .into_par_iter()
+        .flat_map_iter(|i| {
+            (0..ny).filter_map(move |j| {
+                let q = lo + DVec2::new((i as f64 + 0.5) * step, (j as f64 + 0.5) * step);
+                let ca = a.outline.clearance(q);
+                if ca <= 0.0 {
+                    return None;
                 }
-                None => groups.push(Shared {
-                    other: k,
-                    spots: vec![spot],
-                    area_mm2: step * step,
-                }),
+                let p = a.outline.to_3d(q);
+                others.iter().enumerate().find_map(|(k, b)| {
+                    let cb = b.outline.clearance(b.outline.to_2d(p));
+                    (cb > 0.0).then_some((k, (p, ca.min(cb))))
+                })
+            })
+        })
+        .collect();
+    let mut groups: Vec<Shared> = Vec::new();
+    for (k, spot) in found {
+        match groups.iter_mut().find(|g| g.other == k) {
+            Some(g) => {
+                g.spots.push(spot);
+                g.area_mm2 += step * step;
             }
+            None => groups.push(Shared {
+                other: k,
+                spots: vec![spot],
+                area_mm2: step * step,
+            }),
         }
     }
     groups

@@ -287,13 +287,24 @@ pub fn decompose(
         "polished"
     );
     let chosen = front[chosen_index].clone();
-    let mut cut = realise(&prepared.full, &chosen.genome, config)?;
+    let Prepared {
+        search,
+        scout,
+        polish,
+        full,
+        source,
+    } = prepared;
+    // What only the search needed is freed beside the realising, not in its way: the
+    // search's memo is many thousands of small allocations, 20 ms of one thread on the
+    // full bunny.
+    rayon::spawn(move || drop((search, scout, polish)));
+    let mut cut = realise(&full, &chosen.genome, config)?;
     tracing::debug!(s = start.elapsed().as_secs_f64(), "realised");
     if config.label_pieces {
         number_pieces(&mut cut.pieces, config);
     }
     Ok(Decomposition {
-        source: prepared.source,
+        source,
         cuts: cut.cuts,
         chosen,
         chosen_index,
@@ -521,8 +532,10 @@ fn prepare(model: &Mesh, config: &DecomposeConfig) -> Result<Prepared, Decompose
         && matches!(config.fidelity, Fidelity::Triangles(_));
     // The two copies are simplified at once (each took a third of the preparation on
     // the full bunny): the scout copy whenever the search mesh may be large enough to
-    // want one, kept once it is known to be.
-    let ((searched, scouted), pose) = rayon::join(
+    // want one, kept once it is known to be; the model's own pose and overhang as
+    // given are worked out beside them.
+    let overhang = &config.objective.pose.overhang;
+    let ((searched, scouted), (pose, as_given)) = rayon::join(
         || {
             rayon::join(
                 || fidelity::resample(model, fraction),
@@ -532,7 +545,12 @@ fn prepare(model: &Mesh, config: &DecomposeConfig) -> Result<Prepared, Decompose
                 },
             )
         },
-        || best_pose(model, &config.objective.pose),
+        || {
+            (
+                best_pose(model, &config.objective.pose),
+                crate::printability::overhang_area(model, DVec3::Z, overhang),
+            )
+        },
     );
     let pose = pose?;
     let scouted = scouted.filter(|_| fidelity::scouts_on_copy(searched.mesh.face_count()));
@@ -544,11 +562,7 @@ fn prepare(model: &Mesh, config: &DecomposeConfig) -> Result<Prepared, Decompose
         simplified_closed: searched.closed,
         volume_mm3: volume,
         repair: None,
-        overhang_as_given_mm2: crate::printability::overhang_area(
-            model,
-            DVec3::Z,
-            &config.objective.pose.overhang,
-        ),
+        overhang_as_given_mm2: as_given,
         overhang_best_pose_mm2: pose.overhang_mm2,
     };
     // A simplified mesh is a little smaller than the original here and there, so a

@@ -2,6 +2,7 @@
 //! placed on the bed and numbered, and which pieces mate across which cut.
 
 use glam::{DMat3, DMat4, DVec3};
+use rayon::prelude::*;
 
 use super::{DecomposeConfig, DecomposeError, Piece};
 use crate::connectors::{Connectors, add_connectors};
@@ -71,32 +72,38 @@ pub(super) fn realise(
         &config.connectors,
         overhang.critical_angle_deg,
     )?;
-    let mut pieces = Vec::with_capacity(meshes.len());
-    for (i, ((mesh, pose), volume)) in meshes.into_iter().zip(poses).zip(volumes).enumerate() {
-        let drilled = connectors.connectors.iter().any(|c| c.pieces.contains(&i));
-        let (volume_mm3, overhang_mm2) = if drilled {
-            (
-                mesh.signed_volume(),
-                crate::printability::overhang_area(&mesh, pose.up, &overhang),
-            )
-        } else {
-            (volume, pose.overhang_mm2)
-        };
-        let (rotation, translation) = place_on_bed(&mesh, &pose);
-        let mut placed = mesh;
-        placed.transform(rotation, translation);
-        pieces.push(Piece {
-            rests_on: resting_cut(&placed, overhang.bed_tolerance_mm),
-            placed,
-            to_model: inverse_rigid(rotation, translation),
-            volume_mm3,
-            overhang_mm2,
-            up: pose.up,
-            mates: mates[i].clone(),
-            label: None,
-            label_note: None,
-        });
-    }
+    // Each piece recounted and placed on its own thread.
+    let pieces = meshes
+        .into_par_iter()
+        .zip(poses)
+        .zip(volumes)
+        .enumerate()
+        .map(|(i, ((mesh, pose), volume))| {
+            let drilled = connectors.connectors.iter().any(|c| c.pieces.contains(&i));
+            let (volume_mm3, overhang_mm2) = if drilled {
+                (
+                    mesh.signed_volume(),
+                    crate::printability::overhang_area(&mesh, pose.up, &overhang),
+                )
+            } else {
+                (volume, pose.overhang_mm2)
+            };
+            let (rotation, translation) = place_on_bed(&mesh, &pose);
+            let mut placed = mesh;
+            placed.transform(rotation, translation);
+            Piece {
+                rests_on: resting_cut(&placed, overhang.bed_tolerance_mm),
+                placed,
+                to_model: inverse_rigid(rotation, translation),
+                volume_mm3,
+                overhang_mm2,
+                up: pose.up,
+                mates: mates[i].clone(),
+                label: None,
+                label_note: None,
+            }
+        })
+        .collect();
     Ok(Cut {
         cuts,
         pieces,
@@ -135,7 +142,6 @@ fn resting_cut(placed: &Mesh, bed_tolerance_mm: f64) -> Option<usize> {
 /// Engraves every piece's number into one of its cut faces and recounts what the
 /// recesses change: volume, and overhang (a recess roof or a bridged bed recess).
 pub(super) fn number_pieces(pieces: &mut [Piece], config: &DecomposeConfig) {
-    use rayon::prelude::*;
     let overhang = config.objective.pose.overhang;
     pieces.par_iter_mut().enumerate().for_each(|(i, piece)| {
         match engrave_label(

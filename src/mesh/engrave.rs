@@ -255,16 +255,19 @@ impl Outline {
 /// all boundary segments, which handles holes), else 0.
 fn clearance(p: DVec2, segments: &[(DVec2, DVec2)]) -> f64 {
     let mut inside = false;
-    let mut nearest = f64::INFINITY;
+    // Squared, with one root at the end: the root is monotonic, so the least root is
+    // the root of the least square, bit for bit, and a joint's ~3,000 grid points each
+    // met every segment of both outlines.
+    let mut nearest2 = f64::INFINITY;
     for &(a, b) in segments {
         if (a.y > p.y) != (b.y > p.y) && p.x < (b.x - a.x) * (p.y - a.y) / (b.y - a.y) + a.x {
             inside = !inside;
         }
         let ab = b - a;
         let t = ((p - a).dot(ab) / ab.length_squared().max(f64::MIN_POSITIVE)).clamp(0.0, 1.0);
-        nearest = nearest.min(p.distance(a + ab * t));
+        nearest2 = nearest2.min(p.distance_squared(a + ab * t));
     }
-    if inside { nearest } else { 0.0 }
+    if inside { nearest2.sqrt() } else { 0.0 }
 }
 
 /// Engraves `outlines` `depth` deep into `region` of `mesh`.
